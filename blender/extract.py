@@ -1,0 +1,293 @@
+"""Blender -> solver: the evaluated scene as a :class:`SolverScene` of plain numpy arrays.
+
+What is read
+------------
+Every entry of ``depsgraph.object_instances`` (so modifiers, collection instances,
+particle/vertex/face instancing and geometry-node instances are all seen, in world space):
+
+- mesh-like objects (meshes; curves, text, surfaces and metaballs through ``to_mesh``) give
+  triangles from ``loop_triangles`` read with ``foreach_get`` (no Python loop over vertices or
+  triangles). A negative-determinant world matrix (mirrored object) flips the winding so the
+  front face stays the face normal's side.
+- left out: objects hidden in the viewport (the depsgraph skips them), disabled for render
+  (``hide_render`` on the object or on a collection it is in), and
+  ``object.radiosity.participation == 'IGNORE'``. 'OCCLUDER' objects block and reflect light
+  but get no output.
+- lights of every type, with the parameters :class:`~..solver.scene.Lights` takes; the area
+  size is scaled by the object's X/Y scale (a non-uniformly scaled square becomes a rectangle
+  and a disk an ellipse, as in Cycles).
+
+Where the result goes
+---------------------
+Output is written per *mesh data-block* (the attribute lives on the mesh). An instance can
+be written back only when its evaluated mesh has the same corners as the original mesh
+(no modifier or geometry node changed the topology); otherwise it is an occluder and a
+warning says so (apply the modifiers to bake it). Several baked users of one mesh (linked
+duplicates, collection instances) get the corner-wise mean of their results.
+
+``Extraction.tri_target`` (n,) i4 is the index into ``Extraction.targets`` of each solver
+triangle (-1: not written back) and ``Extraction.tri_loops`` (n,3) i4 its corners' loop
+indices in that mesh, in the solver triangle's corner order.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..properties import object_settings
+from ..solver.scene import Lights, SolverScene
+from .materials import material_info
+
+MESH_LIKE = {'MESH', 'CURVE', 'SURFACE', 'FONT', 'META'}
+
+
+class ExtractError(Exception):
+    """The scene cannot be baked as it is; the message says what to fix."""
+
+
+@dataclass
+class BakeTarget:
+    """One mesh data-block that receives output."""
+    mesh: object          # the original bpy.types.Mesh
+    n_loops: int
+    users: list = field(default_factory=list)  # names of the objects/instances baked onto it
+
+
+@dataclass
+class Extraction:
+    scene: SolverScene
+    targets: list
+    tri_target: np.ndarray
+    tri_loops: np.ndarray
+    object_names: list      # object_id -> "Object" or "Empty > Object" for instances
+    n_lights: int
+    n_emissive: int
+    warnings: list
+    seconds: float = 0.0
+
+
+def _hidden_collections(scene) -> set:
+    """Names of collections disabled for render in this scene (inherited downwards)."""
+    hidden: set = set()
+
+    def walk(coll, off):
+        off = off or coll.hide_render
+        if off:
+            hidden.add(coll.name_full)
+        for child in coll.children:
+            walk(child, off)
+    walk(scene.collection, False)
+    return hidden
+
+
+def _render_enabled(obj, hidden_colls: set) -> bool:
+    if obj.hide_render:
+        return False
+    colls = obj.users_collection
+    if colls and all(c.name_full in hidden_colls for c in colls):
+        return False
+    return True
+
+
+def _matrix(m) -> np.ndarray:
+    return np.array(m, dtype=float).reshape(4, 4)
+
+
+def _mesh_arrays(mesh):
+    """(positions (v,3) f8, tri vertex idx (t,3) i4, tri loop idx (t,3) i4, material (t,) i4)."""
+    nv = len(mesh.vertices)
+    co = np.empty(nv * 3, dtype=np.float64)
+    mesh.vertices.foreach_get("co", co)
+    tris = mesh.loop_triangles
+    nt = len(tris)
+    tv = np.empty(nt * 3, dtype=np.int32)
+    tl = np.empty(nt * 3, dtype=np.int32)
+    mi = np.empty(nt, dtype=np.int32)
+    tris.foreach_get("vertices", tv)
+    tris.foreach_get("loops", tl)
+    tris.foreach_get("material_index", mi)
+    return co.reshape(nv, 3), tv.reshape(nt, 3), tl.reshape(nt, 3), mi
+
+
+def _light_row(light, mw: np.ndarray) -> dict:
+    m3 = mw[:3, :3]
+    sx = float(np.linalg.norm(m3[:, 0]))
+    sy = float(np.linalg.norm(m3[:, 1]))
+    row = dict(kind=light.type, position=tuple(mw[:3, 3]), direction=tuple(-m3[:, 2]),
+               axis_u=tuple(m3[:, 0]), axis_v=tuple(m3[:, 1]),
+               color=tuple(float(c) for c in light.color), energy=float(light.energy),
+               exposure=float(getattr(light, "exposure", 0.0)))
+    if light.type in ('POINT', 'SPOT'):
+        row.update(radius=float(light.shadow_soft_size),
+                   soft_falloff=bool(getattr(light, "use_soft_falloff", True)))
+    if light.type == 'SPOT':
+        row.update(spot_size=float(light.spot_size), spot_blend=float(light.spot_blend))
+    if light.type == 'SUN':
+        row.update(angle=float(light.angle))
+    if light.type == 'AREA':
+        shape = light.shape
+        size = float(light.size) * sx
+        size_y = float(light.size_y) * sy if shape in ('RECTANGLE', 'ELLIPSE') \
+            else float(light.size) * sy
+        if shape == 'SQUARE' and not math.isclose(sx, sy, rel_tol=1e-6):
+            shape = 'RECTANGLE'
+        elif shape == 'DISK' and not math.isclose(sx, sy, rel_tol=1e-6):
+            shape = 'ELLIPSE'
+        row.update(shape=shape, size=size, size_y=size_y,
+                   normalize=bool(getattr(light, "normalize", True)))
+    return row
+
+
+def extract(depsgraph, scene=None) -> Extraction:
+    """Read the evaluated scene. Raises :class:`ExtractError` for scenes that cannot bake."""
+    t0 = time.perf_counter()
+    scene = scene if scene is not None else depsgraph.scene_eval.original
+    hidden_colls = _hidden_collections(scene)
+    warnings: list = []
+
+    tri_chunks, tl_chunks, tgt_chunks, oid_chunks, mid_chunks = [], [], [], [], []
+    rho_chunks, em_chunks, baked_chunks = [], [], []
+    targets: list = []
+    target_index: dict = {}
+    names: list = []
+    light_rows: list = []
+    material_cache: dict = {}
+    material_ids: dict = {}
+    topology_warned: set = set()
+
+    for inst in depsgraph.object_instances:
+        ob = inst.object
+        orig = ob.original
+        if ob.type == 'LIGHT':
+            if orig.hide_render or (not inst.is_instance
+                                    and not _render_enabled(orig, hidden_colls)):
+                continue
+            if object_settings(orig).participation == 'IGNORE':
+                continue
+            light_rows.append(_light_row(ob.data, _matrix(inst.matrix_world)))
+            continue
+        if ob.type not in MESH_LIKE:
+            continue
+        if inst.is_instance:
+            if orig.hide_render:
+                continue
+        elif not _render_enabled(orig, hidden_colls):
+            continue
+        mode = object_settings(orig).participation
+        if inst.is_instance and inst.parent is not None:
+            # An instancer set to IGNORE/OCCLUDER applies to everything it instances.
+            pmode = object_settings(inst.parent.original).participation
+            if pmode == 'IGNORE' or (pmode == 'OCCLUDER' and mode == 'BAKE'):
+                mode = pmode
+        if mode == 'IGNORE':
+            continue
+
+        to_mesh = ob.type != 'MESH'
+        mesh = ob.to_mesh() if to_mesh else ob.data
+        try:
+            if mesh is None or len(mesh.loop_triangles) == 0:
+                continue
+            co, tv, tl, mi = _mesh_arrays(mesh)
+            mw = _matrix(inst.matrix_world)
+            world = co @ mw[:3, :3].T + mw[:3, 3]
+            if np.linalg.det(mw[:3, :3]) < 0:  # mirrored: keep the front face in front
+                tv = tv[:, [0, 2, 1]]
+                tl = tl[:, [0, 2, 1]]
+            tri = world[tv]
+
+            label = orig.name if not inst.is_instance or inst.parent is None \
+                else f"{inst.parent.original.name} > {orig.name}"
+            oid = len(names)
+            names.append(label)
+
+            # materials: the evaluated object's slots (object- or data-linked)
+            slots = [s.material for s in ob.material_slots]
+            nslot = max(len(slots), 1)
+            mi = np.clip(mi, 0, nslot - 1)
+            slot_rho = np.empty((nslot, 3))
+            slot_em = np.empty((nslot, 3))
+            slot_mid = np.empty(nslot, dtype=np.int32)
+            for k in range(nslot):
+                mat = slots[k] if k < len(slots) else None
+                key = mat.original.name_full if mat is not None else None
+                if key not in material_cache:
+                    info = material_info(mat.original if mat is not None else None)
+                    material_cache[key] = info
+                    material_ids[key] = len(material_ids)
+                    warnings.extend(info.warnings)
+                info = material_cache[key]
+                slot_rho[k] = info.rho
+                slot_em[k] = info.emission
+                slot_mid[k] = material_ids[key]
+
+            # write-back target
+            tgt = -1
+            if mode == 'BAKE':
+                odata = orig.data if orig.type == 'MESH' else None
+                if odata is None:
+                    if orig.name not in topology_warned:
+                        warnings.append(f"'{label}' is a {orig.type.lower()}, not a mesh: it "
+                                        f"blocks light but gets no result")
+                        topology_warned.add(orig.name)
+                elif len(odata.loops) != len(mesh.loops):
+                    if orig.name not in topology_warned:
+                        warnings.append(f"'{label}': modifiers or geometry nodes change its "
+                                        f"topology, so it blocks light but gets no result "
+                                        f"(apply them to bake it)")
+                        topology_warned.add(orig.name)
+                else:
+                    key = odata.name_full
+                    if key not in target_index:
+                        target_index[key] = len(targets)
+                        targets.append(BakeTarget(mesh=odata, n_loops=len(odata.loops)))
+                    tgt = target_index[key]
+                    targets[tgt].users.append(label)
+
+            n = tri.shape[0]
+            tri_chunks.append(tri)
+            tl_chunks.append(tl)
+            tgt_chunks.append(np.full(n, tgt, dtype=np.int32))
+            oid_chunks.append(np.full(n, oid, dtype=np.int32))
+            mid_chunks.append(slot_mid[mi])
+            rho_chunks.append(slot_rho[mi])
+            em_chunks.append(slot_em[mi])
+            baked_chunks.append(np.full(n, tgt >= 0))
+        finally:
+            if to_mesh:
+                ob.to_mesh_clear()
+
+    if tri_chunks:
+        tri = np.concatenate(tri_chunks)
+        emission = np.concatenate(em_chunks)
+        baked = np.concatenate(baked_chunks)
+        tri_loops = np.concatenate(tl_chunks)
+        tri_target = np.concatenate(tgt_chunks)
+        solver_scene = SolverScene.build(
+            tri, rho=np.concatenate(rho_chunks), emission=emission, emission_two_sided=True,
+            object_id=np.concatenate(oid_chunks), material_id=np.concatenate(mid_chunks),
+            baked=baked, occluder=True, lights=Lights.from_list(light_rows))
+    else:
+        emission = np.zeros((0, 3))
+        tri_loops = np.zeros((0, 3), dtype=np.int32)
+        tri_target = np.zeros(0, dtype=np.int32)
+        solver_scene = SolverScene.build(np.zeros((0, 3, 3)), lights=Lights.from_list(light_rows))
+
+    lights_on = [r for r in light_rows
+                 if r["energy"] * max(r["color"]) > 0]
+    n_emissive = int((emission.max(axis=1) > 0).sum()) if emission.size else 0
+    return Extraction(scene=solver_scene, targets=targets, tri_target=tri_target,
+                      tri_loops=tri_loops, object_names=names, n_lights=len(lights_on),
+                      n_emissive=n_emissive, warnings=warnings,
+                      seconds=time.perf_counter() - t0)
+
+
+def check_bakeable(ex: Extraction) -> None:
+    """Raise :class:`ExtractError` when the scene has nothing to light or nothing to bake."""
+    if ex.n_lights == 0 and ex.n_emissive == 0:
+        raise ExtractError("no lights and no emissive materials: nothing lights the scene")
+    if not ex.targets:
+        raise ExtractError("nothing to bake: no visible mesh object with participation "
+                           "'Bake' (and unmodified topology)")

@@ -1,0 +1,91 @@
+"""Solver -> Blender: the result as a CORNER-domain FLOAT_COLOR colour attribute.
+
+Ownership: every mesh the bake writes to gets the ID custom property
+``radiosity_baker_attributes`` (a list of attribute names the bake created). A later bake
+replaces an attribute only when its name is in that list; an attribute of the same name the
+user made is never touched (the bake stops with an error before anything is written, see
+:func:`check_writable`). Nothing else of the mesh changes, except that the new attribute is
+made the active and the render colour attribute.
+
+Shared meshes: the attribute lives on the mesh data-block, so all baked users of one mesh
+(linked duplicates, collection or geometry-node instances of an object) share one attribute,
+holding the corner-wise mean of their individual results. Make the mesh single-user
+(Object > Relations > Make Single User) to give each object its own lighting.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .extract import Extraction, ExtractError
+
+OWNER_KEY = "radiosity_baker_attributes"
+
+
+def baked_attribute_names(mesh) -> list[str]:
+    """Names of the attributes an earlier bake created on ``mesh``."""
+    v = mesh.get(OWNER_KEY)
+    return [str(x) for x in v] if v is not None else []
+
+
+def check_writable(ex: Extraction, attribute_name: str) -> None:
+    """Raise :class:`ExtractError` when any target cannot take the attribute."""
+    if not attribute_name.strip():
+        raise ExtractError("the attribute name is empty")
+    for t in ex.targets:
+        mesh = t.mesh
+        if mesh.library is not None or not mesh.is_editable:
+            lib = mesh.library.filepath if mesh.library is not None else "a library"
+            raise ExtractError(f"mesh '{mesh.name}' (used by '{t.users[0]}') is linked from "
+                               f"{lib} and read-only: make it local or set the object's "
+                               f"participation to Occluder")
+        if mesh.is_editmode:
+            raise ExtractError(f"mesh '{mesh.name}' is in Edit Mode: leave Edit Mode to bake")
+        existing = mesh.attributes.get(attribute_name)
+        if existing is not None and attribute_name not in baked_attribute_names(mesh):
+            raise ExtractError(f"mesh '{mesh.name}' already has an attribute "
+                               f"'{attribute_name}' that the bake did not create: choose "
+                               f"another attribute name")
+
+
+def corner_colours(ex: Extraction, values: np.ndarray) -> list[np.ndarray]:
+    """Per target, an (n_loops, 4) float32 RGBA array: the mean over the target's users.
+
+    ``values`` is the solver's (n_triangles, 3, 3) per-corner output.
+    """
+    out = []
+    for i, t in enumerate(ex.targets):
+        sel = ex.tri_target == i
+        loops = ex.tri_loops[sel].ravel()
+        vals = np.asarray(values, dtype=np.float64)[sel].reshape(-1, 3)
+        acc = np.zeros((t.n_loops, 3))
+        for c in range(3):
+            acc[:, c] = np.bincount(loops, weights=vals[:, c], minlength=t.n_loops)
+        cnt = np.bincount(loops, minlength=t.n_loops)
+        rgba = np.ones((t.n_loops, 4), dtype=np.float32)
+        rgba[:, :3] = acc / np.maximum(cnt, 1)[:, None]
+        out.append(rgba)
+    return out
+
+
+def write_attributes(ex: Extraction, values: np.ndarray, attribute_name: str) -> float:
+    """Create or replace the attribute on every target; returns the seconds it took."""
+    t0 = time.perf_counter()
+    colours = corner_colours(ex, values)
+    for t, rgba in zip(ex.targets, colours):
+        mesh = t.mesh
+        owned = baked_attribute_names(mesh)
+        old = mesh.attributes.get(attribute_name)
+        if old is not None:  # check_writable made sure the bake owns it
+            mesh.attributes.remove(old)
+        attr = mesh.color_attributes.new(attribute_name, 'FLOAT_COLOR', 'CORNER')
+        attr.data.foreach_set("color", rgba.ravel())
+        mesh.color_attributes.active_color = attr
+        names = [a.name for a in mesh.color_attributes]
+        mesh.color_attributes.render_color_index = names.index(attr.name)
+        if attribute_name not in owned:
+            owned.append(attribute_name)
+        mesh[OWNER_KEY] = owned
+        mesh.update()
+    return time.perf_counter() - t0

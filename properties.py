@@ -1,0 +1,244 @@
+"""Settings stored in the .blend: ``scene.radiosity`` and ``object.radiosity``.
+
+The operators never hand these property groups to the solver: :func:`solver_settings` turns
+``scene.radiosity`` into the solver's frozen :class:`~.solver.settings.SolverSettings`.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import bpy
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
+                       StringProperty)
+
+from .solver.settings import SolverSettings
+
+# Blender-side names of the expert thresholds that map 1:1 onto SolverSettings fields.
+EXPERT_FIELDS = ("bf_epsilon", "min_area", "shadow_rays", "residual_tolerance",
+                 "max_iterations")
+
+
+def _apply_preset(self, _context):
+    """Show the preset's thresholds in the expert fields (CUSTOM keeps what is there)."""
+    if self.quality == 'CUSTOM':
+        return
+    preset = SolverSettings.preset(self.quality)
+    for name in EXPERT_FIELDS:  # item assignment: no update callbacks
+        self[name] = getattr(preset, name)
+    self["link_epsilon"] = 0.0
+
+
+def _set_custom(self, _context):
+    """Editing an expert threshold by hand switches the preset to CUSTOM."""
+    if self.quality != 'CUSTOM':
+        preset = SolverSettings.preset(self.quality)
+        differs = any(abs(getattr(self, n) - getattr(preset, n)) > 1e-12 * max(1.0, abs(getattr(preset, n)))
+                      for n in EXPERT_FIELDS) or self.link_epsilon != 0.0
+        if differs:
+            self["quality"] = 3  # 'CUSTOM' without re-running _apply_preset
+
+
+_DEFAULT = SolverSettings.preset("MEDIUM")
+
+
+class RadiositySceneSettings(bpy.types.PropertyGroup):
+    target: EnumProperty(
+        name="Target",
+        description="Where the bake stores its result",
+        items=[('VERTEX_COLORS', "Color Attribute",
+                "A face-corner colour attribute on every baked mesh"),
+               ('LIGHTMAP', "Lightmap",
+                "Float images with a generated UV map named \"RadiosityLightmap\"")],
+        default='VERTEX_COLORS')
+    output: EnumProperty(
+        name="Output",
+        description="Which quantity the bake stores",
+        items=[('RADIANCE', "Radiance",
+                "Outgoing radiance: reflectance x irradiance/pi plus emission (what the surface "
+                "looks like)"),
+               ('IRRADIANCE', "Irradiance",
+                "Incoming light E/pi, without the surface colour (like Cycles' Diffuse bake "
+                "with Direct and Indirect but no Color)")],
+        default='RADIANCE')
+    attribute_name: StringProperty(
+        name="Attribute",
+        description="Name of the colour attribute the bake creates (or replaces, when an "
+                    "earlier bake made it)",
+        default="Radiosity")
+    method: EnumProperty(
+        name="Method",
+        description="Solver method",
+        items=[('LOCALISED', "Localised",
+                "Hierarchical radiosity with scene localisation: clusters of objects are "
+                "solved separately where their influence is local (faster on large scenes)"),
+               ('HIERARCHICAL', "Hierarchical",
+                "Plain hierarchical radiosity over the whole scene, no localisation")],
+        default='LOCALISED')
+    recursion_depth: IntProperty(
+        name="Recursion Depth",
+        description="How many levels of recursive localisation inside clusters",
+        default=1, min=0, max=8)
+    use_lod: BoolProperty(
+        name="Level of Detail",
+        description="Simplify the geometry of dim or distant clusters while solving (the "
+                    "result is still written on the full-resolution meshes)",
+        default=False)
+    quality: EnumProperty(
+        name="Quality",
+        description="Preset for the refinement thresholds",
+        items=[('DRAFT', "Draft", "Coarse and fast, for previews"),
+               ('MEDIUM', "Medium", "Balanced quality and time"),
+               ('HIGH', "High", "Fine subdivision and many shadow rays, for final bakes"),
+               ('CUSTOM', "Custom", "Use the expert thresholds below")],
+        default='MEDIUM', update=_apply_preset)
+    bf_epsilon: FloatProperty(
+        name="BF Threshold",
+        description="Refinement threshold: a link is accepted when the light it carries is "
+                    "below this fraction of the scene's mean emitted radiosity (smaller = "
+                    "finer)",
+        default=_DEFAULT.bf_epsilon, min=1e-6, max=0.999, precision=4, update=_set_custom)
+    min_area: FloatProperty(
+        name="Minimum Area",
+        description="Elements are not subdivided below this fraction of the total receiving "
+                    "area",
+        default=_DEFAULT.min_area, min=1e-9, max=0.999, precision=7, update=_set_custom)
+    link_epsilon: FloatProperty(
+        name="Link Threshold",
+        description="Lazy linking threshold relative to the scene's mean emitted radiosity; "
+                    "0 = automatic (BF threshold / 5)",
+        default=0.0, min=0.0, max=0.999, precision=5, update=_set_custom)
+    shadow_rays: IntProperty(
+        name="Shadow Rays",
+        description="Jittered shadow rays per link (more = smoother penumbrae, slower)",
+        default=_DEFAULT.shadow_rays, min=1, max=256, update=_set_custom)
+    residual_tolerance: FloatProperty(
+        name="Residual Tolerance",
+        description="The iterative solve stops when the relative change of radiosity falls "
+                    "below this",
+        default=_DEFAULT.residual_tolerance, min=1e-9, max=0.5, precision=6,
+        update=_set_custom)
+    max_iterations: IntProperty(
+        name="Max Iterations",
+        description="Upper limit on solver iterations",
+        default=_DEFAULT.max_iterations, min=1, max=100000, update=_set_custom)
+    seed: IntProperty(
+        name="Seed",
+        description="Random seed for the jittered shadow rays: the same scene, settings and "
+                    "seed give the same bake, bit for bit",
+        default=0, min=0)
+    lightmap_resolution: FloatProperty(
+        name="Texels per Metre",
+        description="Lightmap resolution in texels per metre of surface",
+        default=64.0, min=0.1, max=100000.0)
+    lightmap_margin: IntProperty(
+        name="Margin",
+        description="Texels of dilation around each UV island, against bleeding when "
+                    "filtered or mipmapped",
+        default=2, min=0, max=64)
+    lightmap_format: EnumProperty(
+        name="Format",
+        description="File format of the saved lightmaps",
+        items=[('OPEN_EXR', "OpenEXR", "32-bit float, linear (lossless, HDR)"),
+               ('PNG', "PNG", "16-bit PNG (clipped to [0, 1])")],
+        default='OPEN_EXR')
+    lightmap_folder: StringProperty(
+        name="Folder",
+        description="Folder the lightmaps are saved to (// = relative to the .blend file)",
+        default="//lightmaps/", subtype='DIR_PATH')
+    report_path: StringProperty(
+        name="Report",
+        description="When set, write a JSON report of timings, counts and settings to this "
+                    "file after a successful bake (// = relative to the .blend file)",
+        default="", subtype='FILE_PATH')
+
+
+class RadiosityObjectSettings(bpy.types.PropertyGroup):
+    participation: EnumProperty(
+        name="Participation",
+        description="How the object takes part in the radiosity bake",
+        items=[('BAKE', "Bake", "Receives, reflects and blocks light, and gets the result"),
+               ('OCCLUDER', "Occluder",
+                "Blocks and reflects light but gets no result written"),
+               ('IGNORE', "Ignore", "Left out of the bake entirely")],
+        default='BAKE')
+    role: EnumProperty(
+        name="Role",
+        description="The object's role in scene localisation",
+        items=[('AUTO', "Auto", "Decided from the object's size and position"),
+               ('ENVIRONMENT', "Environment",
+                "Large architectural surface (floor, wall) that is never detached"),
+               ('CLUSTER', "Cluster", "A movable object that may be localised")],
+        default='AUTO')
+
+
+def solver_settings(props) -> SolverSettings:
+    """Frozen :class:`SolverSettings` from ``scene.radiosity`` (or anything with its fields).
+
+    Presets give the thresholds; with quality 'CUSTOM' the expert fields do. Fields the
+    solver's dataclass does not (yet) have — method, recursion depth, LOD — are passed only
+    when it declares them.
+    """
+    values = {
+        "bf_epsilon": float(props.bf_epsilon), "min_area": float(props.min_area),
+        "link_epsilon": float(props.link_epsilon) if props.link_epsilon > 0 else None,
+        "shadow_rays": int(props.shadow_rays),
+        "residual_tolerance": float(props.residual_tolerance),
+        "max_iterations": int(props.max_iterations),
+    }
+    common = {"seed": int(props.seed), "method": str(props.method),
+              "recursion_depth": int(props.recursion_depth), "use_lod": bool(props.use_lod)}
+    known = {f.name for f in dataclasses.fields(SolverSettings)}
+    overrides = {k: v for k, v in common.items() if k in known}
+    if props.quality == 'CUSTOM':
+        overrides.update({k: v for k, v in values.items() if k in known})
+    settings = SolverSettings.preset(props.quality, **overrides)
+    settings.validate()
+    return settings
+
+
+class _Defaults:
+    """Read-only stand-in with a property group's default values."""
+
+    def __init__(self, cls):
+        self._props = cls.bl_rna.properties
+
+    def __getattr__(self, name):
+        try:
+            return self._props[name].default
+        except KeyError:
+            raise AttributeError(name) from None
+
+
+def scene_settings(scene):
+    """``scene.radiosity`` without creating it: reading an unset PointerProperty makes Blender
+    store an (empty) property group, which would change the file even for a failed bake."""
+    if scene.is_property_set("radiosity"):
+        return scene.radiosity
+    return _Defaults(RadiositySceneSettings)
+
+
+def object_settings(ob):
+    """``object.radiosity`` (or its defaults when never set), without creating it."""
+    if ob.is_property_set("radiosity"):
+        return ob.radiosity
+    return _Defaults(RadiosityObjectSettings)
+
+
+classes = (RadiositySceneSettings, RadiosityObjectSettings)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Scene.radiosity = PointerProperty(
+        type=RadiositySceneSettings, name="Radiosity", description="Radiosity Baker settings")
+    bpy.types.Object.radiosity = PointerProperty(
+        type=RadiosityObjectSettings, name="Radiosity",
+        description="Radiosity Baker settings of this object")
+
+
+def unregister():
+    del bpy.types.Object.radiosity
+    del bpy.types.Scene.radiosity
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,143 @@
+"""A Blender-free scene description, and its conversion to the solver's input.
+
+Layout
+------
+:class:`MeshObject` (one per object, object-local = world space, metres):
+
+=========  ===========  ==========================================================
+field      shape/dtype  meaning
+=========  ===========  ==========================================================
+name       str          unique object name
+vertices   (V,3) f8     vertex positions
+faces      (F,3)|(F,4)  vertex indices per face (triangles or quads, int); the front
+           int          face is given by the winding (counter-clockwise seen from front)
+rho        (3,) f8      diffuse reflectance (linear RGB)
+emission   (3,) f8      emitted radiance L = strength * colour (0 = not emissive);
+                        emitted from both faces (Blender's Emission shader)
+=========  ===========  ==========================================================
+
+:class:`SceneDescription` holds ``objects`` (list of :class:`MeshObject`) and ``lights``
+(list of dicts with exactly the keys of :meth:`solver.scene.Lights.from_list`: kind,
+position, direction, axis_u, axis_v, color, energy, exposure, radius, angle, soft_falloff,
+spot_size, spot_blend, shape, size, size_y, normalize).
+
+:func:`to_solver_scene` fan-triangulates every face (triangle ``k`` of a face
+``(f0, f1, ..., f_{m-1})`` is ``(f0, f_{k+1}, f_{k+2})``, keeping the winding) and returns
+the :class:`~solver.scene.SolverScene` plus ``corners`` (n_tri, 3) i8: for each triangle
+corner, the vertex index within its object (``object_id`` says which object). Triangles of
+object ``i`` are contiguous and in face order; ``object_id == i``.
+
+The solver is imported lazily, relatively when ``scenes`` is a subpackage of the add-on,
+else as the top-level ``solver`` (the repository root on ``sys.path``, as ``tests/`` do).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+LIGHT_KEYS = ("kind", "position", "direction", "axis_u", "axis_v", "color", "energy",
+              "exposure", "radius", "angle", "soft_falloff", "spot_size", "spot_blend",
+              "shape", "size", "size_y", "normalize")
+
+
+@dataclass
+class MeshObject:
+    """One diffuse mesh object; see the module docstring for the array layout."""
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    rho: np.ndarray = field(default_factory=lambda: np.full(3, 0.8))
+    emission: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self):
+        self.vertices = np.asarray(self.vertices, dtype=float).reshape(-1, 3)
+        self.faces = np.asarray(self.faces, dtype=np.int64)
+        if self.faces.ndim != 2 or self.faces.shape[1] not in (3, 4):
+            raise ValueError(f"{self.name}: faces must have shape (F,3) or (F,4)")
+        if self.faces.size and (self.faces.min() < 0 or self.faces.max() >= len(self.vertices)):
+            raise ValueError(f"{self.name}: face index out of range")
+        self.rho = np.broadcast_to(np.asarray(self.rho, dtype=float), (3,)).copy()
+        self.emission = np.broadcast_to(np.asarray(self.emission, dtype=float), (3,)).copy()
+
+    def triangles(self) -> np.ndarray:
+        """Fan triangulation as vertex indices, (F*(m-2), 3) i8, face-major order."""
+        f = self.faces
+        fans = [f[:, [0, k + 1, k + 2]] for k in range(f.shape[1] - 2)]
+        return np.stack(fans, axis=1).reshape(-1, 3)
+
+
+@dataclass
+class SceneDescription:
+    """Mesh objects plus analytic lights (dicts for ``Lights.from_list``)."""
+
+    objects: list[MeshObject] = field(default_factory=list)
+    lights: list[dict] = field(default_factory=list)
+
+    def object(self, name: str) -> MeshObject:
+        return next(o for o in self.objects if o.name == name)
+
+
+def to_solver_scene(desc: SceneDescription):
+    """Convert to the solver's input.
+
+    Returns
+    -------
+    scene : SolverScene
+        ``object_id`` = index into ``desc.objects``; ``material_id`` = 0.
+    corners : (n_tri, 3) i8
+        Vertex index, within its object, of every triangle corner.
+    """
+    try:
+        from ..solver.scene import Lights, SolverScene
+    except ImportError:  # `scenes` imported top-level (repo root on sys.path, as in tests/)
+        from solver.scene import Lights, SolverScene
+    for light in desc.lights:
+        extra = set(light) - set(LIGHT_KEYS)
+        if extra:
+            raise ValueError(f"unknown light keys {sorted(extra)}")
+    corners = [o.triangles() for o in desc.objects]
+    tris = [o.vertices[c] for o, c in zip(desc.objects, corners)]
+    counts = np.array([len(c) for c in corners], dtype=np.int64)
+    oid = np.repeat(np.arange(len(desc.objects), dtype=np.int32), counts)
+    rho = np.array([o.rho for o in desc.objects]).reshape(-1, 3)[oid]
+    emi = np.array([o.emission for o in desc.objects]).reshape(-1, 3)[oid]
+    cat = lambda a, shape: np.concatenate(a) if a else np.zeros(shape)  # noqa: E731
+    scene = SolverScene.build(cat(tris, (0, 3, 3)), rho=rho, emission=emi,
+                              emission_two_sided=True, object_id=oid,
+                              lights=Lights.from_list(desc.lights))
+    return scene, cat(corners, (0, 3)).astype(np.int64)
+
+
+def per_vertex(desc: SceneDescription, corners: np.ndarray, corner_values,
+               object_id: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Average per-corner values onto each object's vertices.
+
+    Parameters
+    ----------
+    corners : (n_tri, 3) i8, from :func:`to_solver_scene`.
+    corner_values : (n_tri, 3, C) or (n_tri*3, C) f8, values at triangle corners.
+    object_id : (n_tri,) i4, optional; by default the contiguous per-object order of
+        :func:`to_solver_scene`.
+
+    Returns
+    -------
+    dict name -> (V, C) f8 (vertices touched by no triangle get 0).
+    """
+    corners = np.asarray(corners, dtype=np.int64)
+    vals = np.asarray(corner_values, dtype=float).reshape(corners.size, -1)
+    if object_id is None:
+        counts = [len(o.faces) * (o.faces.shape[1] - 2) for o in desc.objects]
+        object_id = np.repeat(np.arange(len(desc.objects)), counts)
+    oid = np.repeat(np.asarray(object_id), 3)
+    flat = corners.reshape(-1)
+    out = {}
+    for i, o in enumerate(desc.objects):
+        m = oid == i
+        nv, c = len(o.vertices), vals.shape[1]
+        s = np.zeros((nv, c))
+        np.add.at(s, flat[m], vals[m])
+        n = np.bincount(flat[m], minlength=nv)
+        out[o.name] = s / np.maximum(n, 1)[:, None]
+    return out

@@ -1,0 +1,19 @@
+"""Radiosity Baker's solver: hierarchical radiosity on plain numpy arrays, Blender-free.
+
+Entry point::
+
+    from .solver import SolverScene, Lights, SolverSettings, solve
+    solution = solve(scene, settings, progress=cb, cancel=check)
+    values = solution.corner_values("IRRADIANCE")   # (n_triangles, 3 corners, 3 rgb)
+
+``progress(phase: str, fraction: float, message: str)`` is called between batches;
+``cancel() -> bool`` is polled there too and a True return raises :class:`Cancelled`.
+Errors in the scene raise :class:`SolverError` with a message meant for the user.
+"""
+from .errors import Cancelled, SolverError
+from .scene import Lights, SolverScene
+from .settings import SolverSettings
+from .solve import Solution, solve
+
+__all__ = ["Cancelled", "SolverError", "Lights", "SolverScene", "SolverSettings", "Solution",
+           "solve"]

@@ -1,0 +1,58 @@
+"""Gather and push-pull (thesis §3.5), level by level, to a residual tolerance.
+
+One Jacobi iteration on the hierarchy:
+
+- gather: ``G = bincount(recv, F * B[src])`` per channel, plus the analytic lights' direct
+  irradiance ``Hd`` stored where their links ended;
+- push: walk the levels top down, each element's total ``Ht = G + Ht[parent]``;
+- leaves: ``B = Be + rho * Ht``;
+- pull: walk the levels bottom up, each parent's B = area-weighted mean of its 4 children.
+
+The residual is max |B_new - B| / max B over elements; iteration stops under the tolerance.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .hierarchy import Hierarchy
+from .refine import Links
+
+
+def solve_system(H: Hierarchy, links: Links, Hd: np.ndarray, tolerance: float,
+                 max_iterations: int, tick=None) -> tuple[np.ndarray, int, float]:
+    """Iterate to convergence; updates H.B in place. Returns (Ht per element (n,3) — the
+    total irradiance, valid on leaves —, iterations, final residual)."""
+    n = H.n
+    levels = H.levels()
+    leaves = H.first_child < 0
+    pulls = []
+    for lev in levels[::-1]:
+        par = lev[H.first_child[lev] >= 0]
+        if len(par):
+            kids = H.children(par)
+            pulls.append((par, kids, H.area[kids] / H.area[par][:, None]))
+    pushes = [(lev, H.parent[lev]) for lev in levels[1:]]
+    recv, src, F = links.recv, links.src, links.F
+    B = H.B.copy()
+    Ht = np.zeros((n, 3))
+    residual, it = np.inf, 0
+    for it in range(1, max_iterations + 1):
+        if tick is not None:
+            tick("solve", min(1.0, it / max_iterations), f"iteration {it}")
+        G = Hd.copy()
+        FB = F[:, None] * B[src]
+        for c in range(3):
+            G[:, c] += np.bincount(recv, FB[:, c], minlength=n)
+        Ht = G
+        for lev, par in pushes:
+            Ht[lev] += Ht[par]
+        Bn = np.where(leaves[:, None], H.Be + H.rho * Ht, 0.0)
+        for par, kids, w in pulls:
+            Bn[par] = (Bn[kids] * w[..., None]).sum(1)
+        scale = max(float(Bn.max()), 1e-300)
+        residual = float(np.abs(Bn - B).max()) / scale
+        B = Bn
+        if residual < tolerance:
+            break
+    H.B = B
+    return Ht, it, residual

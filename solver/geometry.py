@@ -1,0 +1,106 @@
+"""Triangle geometry on stacked arrays.
+
+Triangles are ``(n, 3, 3)`` float64 arrays (triangle, corner, xyz); barycentric coordinates
+are ``(..., 3)`` weights of the three corners. Everything here is vectorised over ``n``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# R_d low-discrepancy sequences (Roberts 2018): well stratified for any sample count.
+# R2 for points in one triangle; R4 for point *pairs* on two triangles, so that the pairs
+# cover the product of the two triangles (two rotated R2 sets would be correlated).
+_PHI2 = 1.32471795724474602596
+_R2 = np.array([1.0 / _PHI2, 1.0 / _PHI2 ** 2])
+_PHI4 = 1.16730397826141868425
+_R4 = 1.0 / _PHI4 ** np.arange(1, 5)
+
+
+def _fold(uv: np.ndarray) -> np.ndarray:
+    """Unit-square samples (..., 2) to barycentrics (..., 3), uniform on the triangle."""
+    fold = uv.sum(-1) > 1.0
+    uv[fold] = 1.0 - uv[fold]
+    return np.concatenate([1.0 - uv.sum(-1, keepdims=True), uv], -1)
+
+
+def cross_normals(tri: np.ndarray) -> np.ndarray:
+    """Unnormalised normals (v1 - v0) x (v2 - v0), shape (n, 3); |n| = 2 * area."""
+    return np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+
+
+def normals_areas(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (n, 3) (zero for degenerate triangles) and areas (n,)."""
+    c = cross_normals(tri)
+    two_a = np.linalg.norm(c, axis=1)
+    n = np.divide(c, two_a[:, None], out=np.zeros_like(c), where=two_a[:, None] > 0)
+    return n, 0.5 * two_a
+
+
+def subdivide(tri: np.ndarray) -> np.ndarray:
+    """4-way midpoint subdivision (thesis Figure 3.4), keeping the winding.
+
+    Returns (n, 4, 3, 3): children 0, 1, 2 at corners 0, 1, 2 and child 3 in the middle
+    (corners: midpoints of edges 12, 20, 01). :func:`child_bary` maps coordinates.
+    """
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    ab, bc, ca = (a + b) * 0.5, (b + c) * 0.5, (c + a) * 0.5
+    return np.stack([np.stack([a, ab, ca], 1), np.stack([ab, b, bc], 1),
+                     np.stack([ca, bc, c], 1), np.stack([bc, ca, ab], 1)], 1)
+
+
+def child_bary(bary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which child of :func:`subdivide` holds each point, and its coordinates there.
+
+    bary: (k, 3). Returns (slot (k,) int, child_bary (k, 3)).
+    """
+    u, v, w = bary[:, 0], bary[:, 1], bary[:, 2]
+    slot = np.full(len(bary), 3, dtype=np.int64)
+    slot[w >= 0.5] = 2
+    slot[v >= 0.5] = 1
+    slot[u >= 0.5] = 0
+    out = np.stack([1 - 2 * u, 1 - 2 * v, 1 - 2 * w], 1)  # middle child
+    for s in range(3):
+        m = slot == s
+        b2 = 2 * bary[m]
+        b2[:, s] -= 1
+        out[m] = b2
+    return slot, np.clip(out, 0.0, 1.0)
+
+
+def sample_bary(count: int, samples: int, rng: np.random.Generator) -> np.ndarray:
+    """Stratified points in triangles: (count, samples, 3) barycentric coordinates.
+
+    A Cranley-Patterson-rotated R2 sequence folded into the triangle, one random rotation
+    per row, so each row's points are evenly spread and rows are independent.
+    """
+    k = np.arange(1, samples + 1)[:, None] * _R2[None, :]
+    return _fold((k[None, :, :] + rng.random((count, 1, 2))) % 1.0)
+
+
+def sample_bary_pairs(count: int, samples: int, rng: np.random.Generator
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Stratified point pairs on two triangles: two (count, samples, 3) barycentric arrays
+    from one rotated R4 sequence per row."""
+    k = np.arange(1, samples + 1)[:, None] * _R4[None, :]
+    u = (k[None, :, :] + rng.random((count, 1, 4))) % 1.0
+    return _fold(u[..., :2].copy()), _fold(u[..., 2:].copy())
+
+
+def points_at(tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """Points of (n, 3, 3) triangles at (n, k, 3) coordinates: (n, k, 3)."""
+    return np.einsum("nkc,ncx->nkx", bary, tri)
+
+
+def barycentric_2d(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates of 2-D points p (..., 2) in triangles a, b, c (..., 2)."""
+    v0, v1, v2 = b - a, c - a, p - a
+    d00 = (v0 * v0).sum(-1)
+    d01 = (v0 * v1).sum(-1)
+    d11 = (v1 * v1).sum(-1)
+    d20 = (v2 * v0).sum(-1)
+    d21 = (v2 * v1).sum(-1)
+    den = d00 * d11 - d01 * d01
+    den = np.where(den == 0, np.inf, den)
+    v = (d11 * d20 - d01 * d21) / den
+    w = (d00 * d21 - d01 * d20) / den
+    return np.stack([1.0 - v - w, v, w], -1)

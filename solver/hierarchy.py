@@ -1,0 +1,102 @@
+"""The element hierarchy: root triangles and their 4-way midpoint subdivisions, as arrays.
+
+Layout (``n`` elements, grown in batches; children of one element are 4 consecutive rows
+created after their parent, so row order is a valid top-down order):
+
+===========  ============  ================================================================
+field        shape/dtype   meaning
+===========  ============  ================================================================
+tri          (n,3,3) f8    corners (winding = front face)
+normal       (n,3) f8      unit front normal
+centre       (n,3) f8      centroid
+area         (n,) f8       area
+root         (n,) i8       root triangle the element descends from
+parent       (n,) i8       parent row, -1 for roots
+first_child  (n,) i8       row of child 0 (children are first_child + 0..3), -1 for leaves
+level        (n,) i8       0 for roots
+slot         (n,) i8       which child of its parent (0..3, see geometry.subdivide)
+B            (n,3) f8      radiosity estimate (W/m^2), per channel
+===========  ============  ================================================================
+
+Per-root attributes (``rho``, emitted radiosity ``Be`` = pi L_e, ``weight`` of the
+refinement oracle) are looked up through ``root`` and cached per element.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import normals_areas, subdivide
+
+
+class Hierarchy:
+    _FIELDS = ("tri", "normal", "centre", "area", "root", "parent", "first_child", "level",
+               "slot", "B", "rho", "Be", "weight")
+
+    def __init__(self, root_tri: np.ndarray, rho: np.ndarray, Be: np.ndarray,
+                 weight: np.ndarray):
+        r = len(root_tri)
+        normal, area = normals_areas(root_tri)
+        self.n = r
+        self.root_rho, self.root_Be, self.root_weight = rho, Be, weight
+        self.tri = root_tri.copy()
+        self.normal = normal
+        self.centre = root_tri.mean(1)
+        self.area = area
+        self.root = np.arange(r)
+        self.parent = np.full(r, -1)
+        self.first_child = np.full(r, -1)
+        self.level = np.zeros(r, np.int64)
+        self.slot = np.zeros(r, np.int64)
+        self.B = Be.copy()
+        self.rho = rho.copy()
+        self.Be = Be.copy()
+        self.weight = weight.copy()
+
+    @property
+    def leaves(self) -> np.ndarray:
+        return np.flatnonzero(self.first_child < 0)
+
+    def children(self, idx: np.ndarray) -> np.ndarray:
+        """(k, 4) child rows of elements that have children."""
+        return self.first_child[idx][:, None] + np.arange(4)
+
+    def ensure_children(self, idx: np.ndarray) -> None:
+        """Create the four children of every element in idx that has none (one batch)."""
+        idx = np.unique(idx)
+        idx = idx[self.first_child[idx] < 0]
+        k = len(idx)
+        if k == 0:
+            return
+        kids = subdivide(self.tri[idx]).reshape(-1, 3, 3)
+        start = self.n
+        rows = start + np.arange(4 * k)
+        rep = np.repeat(idx, 4)
+        new = {
+            "tri": kids,
+            "normal": self.normal[rep],  # planar: children keep the parent's exact normal
+            "centre": kids.mean(1),
+            "area": self.area[rep] * 0.25,
+            "root": self.root[rep],
+            "parent": rep,
+            "first_child": np.full(4 * k, -1),
+            "level": self.level[rep] + 1,
+            "slot": np.tile(np.arange(4), k),
+            "B": self.B[rep],
+            "rho": self.rho[rep],
+            "Be": self.Be[rep],
+            "weight": self.weight[rep],
+        }
+        for f in self._FIELDS:
+            setattr(self, f, np.concatenate([getattr(self, f), new[f]]))
+        self.first_child[idx] = start + 4 * np.arange(k)
+        self.n = start + 4 * k
+        assert rows[-1] == self.n - 1
+
+    def levels(self) -> list[np.ndarray]:
+        """Rows per level, level 0 first."""
+        order = np.argsort(self.level, kind="stable")
+        counts = np.bincount(self.level)
+        return np.split(order, np.cumsum(counts)[:-1])
+
+    def nbytes(self) -> int:
+        return sum(getattr(self, f).nbytes for f in self._FIELDS)

@@ -1,0 +1,248 @@
+"""Refinement as a wavefront of candidate pairs (thesis §3.3, §3.4, §3.6).
+
+A wavefront is two index arrays: receivers ``p`` and sources ``q`` (element rows), or
+receivers and analytic lights. One step evaluates the whole batch:
+
+1. facing test (:func:`form_factors.facing`) — pairs that cannot exchange light are dropped;
+2. the oracle, from unoccluded estimates: the variation of the point-to-disk form factor
+   over the receiver's corners and centre (how badly a constant link misrepresents the
+   receiver) and the source's size relative to its distance (how badly the disk estimate
+   misrepresents the source), each times the source's radiosity and the receiver's weight:
+   ``err = w_p B_q max(F_max - F_min, F_pq min(1, A_q / (pi r^2)))`` (BF refinement);
+   PARTIAL pairs use the ray-cast estimate instead of the centre-to-centre one;
+3. pairs under ``eps`` (or with both elements at the minimum area) get K jittered shadow rays;
+   a partly visible pair whose shadow error ``w_p B_q F 2 min(v, 1 - v)`` is over ``eps`` is
+   refined too (shadow edges), the others become links with the ray-cast form factor;
+4. the rest split the element responsible (the receiver when its variation dominates, the
+   source otherwise, the larger on shadow edges; never one at the minimum area) — all
+   splits of a step in one batch — and their child pairs form the next wavefront.
+
+Links are returned as arrays ``recv, src, F, kernel`` where ``kernel`` is the error per unit
+source radiosity, so re-refinement after a solve (multigridding) can re-test them cheaply.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .errors import Cancelled
+from .form_factors import FULL, NONE, PARTIAL, facing, point_to_disk, point_to_triangle, sampled
+from .geometry import points_at, sample_bary, sample_bary_pairs
+from .hierarchy import Hierarchy
+from .lights import irradiance
+from .scene import Lights
+from .visibility import Occluders
+
+ORACLE_SAMPLES = 16   # ray-cast form factor for partially facing pairs (thesis uses 128)
+CHUNK = 1 << 17       # pairs evaluated per array step
+NEAR_RATIO = 0.05     # a link is "near" when A_q > NEAR_RATIO pi r^2 ...
+NEAR_FACTOR = 4       # ... and gets this many times the shadow rays
+
+
+@dataclass
+class Links:
+    recv: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    src: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    F: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    kernel: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def __len__(self) -> int:
+        return len(self.recv)
+
+    def extend(self, recv, src, F, kernel) -> None:
+        self.recv = np.concatenate([self.recv, recv])
+        self.src = np.concatenate([self.src, src])
+        self.F = np.concatenate([self.F, F])
+        self.kernel = np.concatenate([self.kernel, kernel])
+
+    def take(self, keep: np.ndarray) -> None:
+        self.recv, self.src = self.recv[keep], self.src[keep]
+        self.F, self.kernel = self.F[keep], self.kernel[keep]
+
+    def nbytes(self) -> int:
+        return self.recv.nbytes + self.src.nbytes + self.F.nbytes + self.kernel.nbytes
+
+
+@dataclass
+class Refiner:
+    H: Hierarchy
+    occ: Occluders
+    rng: np.random.Generator
+    eps: float            # absolute BF threshold (W/m^2)
+    min_area: float       # absolute minimum element area (m^2)
+    plane_tol: float      # plane thickness for the facing test (m)
+    shadow_rays: int
+    light_samples: int
+    tick: Callable[[str], None]
+    memory_budget: float = np.inf   # bytes for elements + links
+    capped: bool = False
+    links: Links = field(default_factory=Links)
+
+    # -- patch to patch ------------------------------------------------------------------
+    def refine_pairs(self, p: np.ndarray, q: np.ndarray) -> None:
+        """Refine candidate pairs to links (appended to self.links)."""
+        while len(p):
+            self.tick("link")
+            nxt_p, nxt_q = [], []
+            for s in range(0, len(p), CHUNK):
+                a, b = self._step(p[s:s + CHUNK], q[s:s + CHUNK])
+                nxt_p.append(a)
+                nxt_q.append(b)
+            p, q = np.concatenate(nxt_p), np.concatenate(nxt_q)
+
+    def _over_budget(self) -> bool:
+        if self.H.nbytes() + self.links.nbytes() > self.memory_budget:
+            self.capped = True
+        return self.capped
+
+    def _step(self, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        H = self.H
+        code = facing(H.tri[p], H.normal[p], H.centre[p], H.tri[q], H.normal[q], H.centre[q],
+                      self.plane_tol)
+        keep = (code != NONE) & (p != q)
+        p, q, code = p[keep], q[keep], code[keep]
+        if len(p) == 0:
+            return p, q
+        cp, cq, npn, nqn, aq = H.centre[p], H.centre[q], H.normal[p], H.normal[q], H.area[q]
+        Fc = point_to_disk(cp, npn, cq, nqn, aq)
+        part = code == PARTIAL
+        if part.any():
+            k = int(part.sum())
+            bp, bq = sample_bary_pairs(k, ORACLE_SAMPLES, self.rng)
+            Fc[part] = sampled(points_at(H.tri[p[part]], bp), npn[part],
+                               points_at(H.tri[q[part]], bq), nqn[part], aq[part])
+        Fv = point_to_disk(H.tri[p], npn[:, None], cq[:, None], nqn[:, None], aq[:, None])
+        var = np.maximum(Fv.max(1), Fc) - np.minimum(Fv.min(1), Fc)
+        r2 = ((cq - cp) ** 2).sum(1)
+        src_term = Fc * np.minimum(1.0, aq / (np.pi * np.maximum(r2, 1e-300)))
+        wb = H.weight[p] * H.B[q].max(1)
+        e_recv, e_src = wb * var, wb * src_term
+        min_p, min_q = H.area[p] <= self.min_area, H.area[q] <= self.min_area
+        if self._over_budget():
+            min_p = min_q = np.ones(len(p), bool)
+        floor = min_p & min_q
+        ok = (np.maximum(e_recv, e_src) <= self.eps) | floor
+
+        # shadow rays for the pairs the oracle accepts
+        oi = np.flatnonzero(ok)
+        F, Fu = self.link_form_factors(p[oi], q[oi], code[oi])
+        v = np.divide(F, Fu, out=np.zeros_like(F), where=Fu > 0)
+        shadow = 2.0 * np.minimum(v, 1.0 - v) * Fu
+        redo = (wb[oi] * shadow > self.eps) & ~floor[oi]
+        acc = oi[~redo]
+        kernel = np.maximum(np.maximum(var, src_term)[acc], shadow[~redo])
+        self.links.extend(p[acc], q[acc], F[~redo], kernel)
+
+        rest = np.ones(len(p), bool)
+        rest[acc] = False
+        shadow_split = np.zeros(len(p), bool)
+        shadow_split[oi[redo]] = True
+        # who splits: receiver when its variation dominates, source otherwise, the larger
+        # element on shadow edges; never an element at the minimum area
+        split_p = np.where(shadow_split, H.area[p] >= H.area[q], e_recv >= e_src)
+        split_p = np.where(min_p, False, np.where(min_q, True, split_p))
+        sp = rest & split_p
+        sq = rest & ~split_p
+        H.ensure_children(np.concatenate([p[sp], q[sq]]))
+        kp = H.children(p[sp])
+        kq = H.children(q[sq])
+        new_p = np.concatenate([kp.ravel(), np.repeat(p[sq], 4)])
+        new_q = np.concatenate([np.repeat(q[sp], 4), kq.ravel()])
+        return new_p, new_q
+
+    def link_form_factors(self, p: np.ndarray, q: np.ndarray, code: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """Form factors of pairs with and without visibility, (k,) each.
+
+        K jittered point pairs per link, one shadow ray each. FULL-facing pairs average the
+        exact point-to-triangle form factor over the receiver points; PARTIAL pairs use the
+        ray-cast estimate of §3.3 (each sample a disk of A_q / K). Near pairs (the source
+        large for its distance, e.g. elements touching at a room's corner) get NEAR_FACTOR
+        times the samples, since the receiver integrand varies most there."""
+        H = self.H
+        F, Fu = np.zeros(len(p)), np.zeros(len(p))
+        if len(p) == 0:
+            return F, Fu
+        r2 = ((H.centre[q] - H.centre[p]) ** 2).sum(1)
+        near = H.area[q] > NEAR_RATIO * np.pi * r2
+        for sel, K in ((~near, self.shadow_rays), (near, self.shadow_rays * NEAR_FACTOR)):
+            i = np.flatnonzero(sel)
+            if len(i) == 0:
+                continue
+            pi_, qi = p[i], q[i]
+            bp, bq = sample_bary_pairs(len(i), K, self.rng)
+            x, y = points_at(H.tri[pi_], bp), points_at(H.tri[qi], bq)
+            f = point_to_disk(x, H.normal[pi_][:, None], y, H.normal[qi][:, None],
+                              (H.area[qi] / K)[:, None])
+            full = code[i] == FULL
+            if full.any():
+                f[full] = point_to_triangle(x[full], H.normal[pi_[full]], H.tri[qi[full]]) / K
+            vis = np.zeros_like(f)
+            m = f > 0
+            rows = np.nonzero(m)[0]
+            vis[m] = self.occ.segments_visible(x[m], y[m], H.normal[pi_][rows],
+                                               H.normal[qi][rows])
+            F[i], Fu[i] = (f * vis).sum(1), f.sum(1)
+        return F, Fu
+
+    def rerefine(self, eps: float) -> tuple[np.ndarray, np.ndarray]:
+        """Multigridding (§3.6): links whose error under the current B exceeds eps are
+        removed and returned as candidate pairs for :meth:`refine_pairs`."""
+        H, L = self.H, self.links
+        err = H.weight[L.recv] * H.B[L.src].max(1) * L.kernel
+        floor = (H.area[L.recv] <= self.min_area) & (H.area[L.src] <= self.min_area)
+        redo = (err > eps) & ~floor
+        p, q = L.recv[redo], L.src[redo]
+        L.take(~redo)
+        return p, q
+
+    # -- analytic lights ------------------------------------------------------------------
+    def refine_lights(self, lights: Lights, p: np.ndarray, li: np.ndarray) -> np.ndarray:
+        """Direct irradiance (n,3) from point, spot and sun lights, stored on the elements
+        where the light's variation over the element (shadow edges included) is under eps."""
+        H = self.H
+        Hd_parts = []
+        K = self.light_samples
+        while len(p):
+            self.tick("link")
+            k = len(p)
+            x = points_at(H.tri[p], sample_bary(k, K, self.rng)).reshape(-1, 3)
+            nrm = np.repeat(H.normal[p], K, 0)
+            lk = np.repeat(li, K)
+            E, target, is_dir = irradiance(lights, lk, x, nrm, self.rng)
+            vis = np.zeros(len(x))
+            lit = E.max(1) > 0
+            seg = lit & ~is_dir
+            vis[seg] = self.occ.segments_visible(x[seg], target[seg], nrm[seg])
+            ray = lit & is_dir
+            vis[ray] = self.occ.rays_visible(x[ray], target[ray], nrm[ray])
+            Ev = (E * vis[:, None]).reshape(k, K, 3)
+            mean = Ev.mean(1)
+            lum = Ev.max(2)
+            err = H.weight[p] * (lum.max(1) - lum.min(1))
+            floor = (H.area[p] <= self.min_area) | self._over_budget()
+            ok = (err <= self.eps) | floor
+            Hd_parts.append((p[ok], mean[ok]))
+            sp = p[~ok]
+            H.ensure_children(sp)
+            p = H.children(sp).ravel()
+            li = np.repeat(li[~ok], 4)
+        Hd = np.zeros((H.n, 3))
+        for rows, val in Hd_parts:
+            np.add.at(Hd, rows, val)
+        return Hd
+
+
+class Cancellation:
+    """Polls the caller's cancel check and reports progress between batches."""
+
+    def __init__(self, progress, cancel):
+        self.progress, self.cancel = progress, cancel
+
+    def __call__(self, phase: str, fraction: float = -1.0, message: str = "") -> None:
+        if self.cancel is not None and self.cancel():
+            raise Cancelled(f"cancelled during {phase}")
+        if self.progress is not None and fraction >= 0:
+            self.progress(phase, fraction, message)

@@ -1,0 +1,273 @@
+"""The hierarchical radiosity solve of one scene: prepare, link, solve, re-refine.
+
+Roots are the prepared surfaces of the scene (see :mod:`solver.surfaces`) followed by
+virtual emitters that do not block light and are not baked: the area lights and the back
+faces of two-sided emissive triangles. Pass 0 links every receiver root with every emitter
+(lazy linking: only bright sources are linked, thesis §3.4) and refines the analytic lights;
+each multigrid pass (§3.6) re-refines the links against the solved B and links the roots
+that have become bright sources since.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .errors import SolverError
+from .evaluate import Field
+from .geometry import normals_areas
+from .gather import solve_system
+from .hierarchy import Hierarchy
+from .lights import area_emitters, power
+from .refine import Cancellation, Refiner
+from .scene import AREA, SolverScene
+from .settings import SolverSettings
+from .surfaces import _row_ids, prepare
+from .visibility import Occluders
+
+PLANE_TOL = 1e-9  # of the scene's extent
+
+
+@dataclass
+class Report:
+    phases: dict = field(default_factory=dict)
+    counts: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class _Clock:
+    def __init__(self, report: Report):
+        self.report, self.t = report, time.perf_counter()
+
+    def lap(self, phase: str) -> None:
+        now = time.perf_counter()
+        self.report.phases[phase] = self.report.phases.get(phase, 0.0) + now - self.t
+        self.t = now
+
+
+@dataclass
+class Solution:
+    """A solved scene: evaluate it on the input triangles."""
+
+    scene: SolverScene
+    field_: Field
+    corner_root: np.ndarray
+    corner_bary: np.ndarray
+    degenerate: np.ndarray
+    root_rho: np.ndarray
+    root_Le: np.ndarray
+    root_region: np.ndarray
+    report: dict
+
+    def _convert(self, root: np.ndarray, H: np.ndarray, output: str) -> np.ndarray:
+        if output == "IRRADIANCE":
+            return H / np.pi
+        if output == "RADIANCE":
+            return self.root_rho[root] * H / np.pi + self.root_Le[root]
+        raise SolverError(f"unknown output {output!r}; use 'IRRADIANCE' or 'RADIANCE'")
+
+    def corner_values(self, output: str = "IRRADIANCE") -> np.ndarray:
+        """(n_triangles, 3, 3): E/pi ('IRRADIANCE') or rho E/pi + L_e ('RADIANCE') at every
+        corner of every input triangle (zero on degenerate triangles)."""
+        n = self.scene.n_triangles
+        ok = ~self.degenerate
+        out = np.zeros((n, 3, 3))
+        root = self.corner_root[ok].ravel()
+        H = self.field_.irradiance(root, self.corner_bary[ok].reshape(-1, 3))
+        out[ok] = self._convert(root, H, output).reshape(-1, 3, 3)
+        return out
+
+    def flux(self, triangles: np.ndarray | None = None) -> dict:
+        """Power (W, per channel) on the roots of the given input triangles (a bool mask;
+        all when None), integrated exactly over the leaves: 'incident' = integral of H dA,
+        'absorbed' = integral of (1 - rho) H dA, 'reflected' = integral of rho H dA,
+        'emitted' = integral of pi L_e dA."""
+        fld = self.field_
+        H = fld.H
+        leaves = H.leaves
+        root_sel = np.ones(len(self.root_rho), bool)
+        if triangles is not None:
+            sel = np.asarray(triangles) & ~self.degenerate
+            regions = np.unique(self.root_region[self.corner_root[sel]])
+            root_sel = np.isin(self.root_region, regions)
+        leaves = leaves[root_sel[H.root[leaves]]]
+        a = H.area[leaves][:, None]
+        Ht = fld.Ht[leaves]
+        rho = self.root_rho[H.root[leaves]]
+        return {"incident": (Ht * a).sum(0), "absorbed": ((1 - rho) * Ht * a).sum(0),
+                "reflected": (rho * Ht * a).sum(0),
+                "emitted": (np.pi * self.root_Le[H.root[leaves]] * a).sum(0)}
+
+    def evaluate(self, tri_index: np.ndarray, bary: np.ndarray,
+                 output: str = "IRRADIANCE") -> np.ndarray:
+        """Values (k,3) at points of input triangles: tri_index (k,), barycentric (k,3)
+        in the input triangle. Each point is mapped to its root through the corner map
+        (an input triangle lies in one planar region; the point is located in its roots)."""
+        tri_index = np.asarray(tri_index, dtype=np.int64)
+        bary = np.asarray(bary, dtype=float)
+        out = np.zeros((len(tri_index), 3))
+        ok = ~self.degenerate[tri_index]
+        t, b = tri_index[ok], bary[ok]
+        pts = np.einsum("kc,kcx->kx", b, self.scene.triangles[t])
+        # candidate roots: those holding the triangle's corners; choose the best-containing
+        cand = self.corner_root[t]  # (k, 3)
+        H = self.field_.H
+        best_b = np.full((len(t), 3), np.nan)
+        best_r = cand[:, 0].copy()
+        best_s = np.full(len(t), -np.inf)
+        for j in range(3):
+            r = cand[:, j]
+            bb = _bary3(pts, H.tri[r])
+            s = bb.min(1)
+            better = s > best_s
+            best_s[better], best_r[better], best_b[better] = s[better], r[better], bb[better]
+        miss = best_s < -1e-6
+        if miss.any():  # the point lies in a root none of the corners is in
+            reg = self.root_region[best_r[miss]]
+            cands = [np.flatnonzero(self.root_region == g) for g in reg]
+            best_r[miss], best_b[miss] = _locate_any(pts[miss], H.tri, cands)
+        best_b = np.clip(best_b, 0, 1)
+        best_b /= best_b.sum(1, keepdims=True)
+        out[ok] = self._convert(best_r, self.field_.irradiance(best_r, best_b), output)
+        return out
+
+
+def _bary3(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    v0, v1, v2 = b - a, c - a, p - a
+    d00, d01, d11 = (v0 * v0).sum(-1), (v0 * v1).sum(-1), (v1 * v1).sum(-1)
+    d20, d21 = (v2 * v0).sum(-1), (v2 * v1).sum(-1)
+    den = d00 * d11 - d01 * d01
+    v = (d11 * d20 - d01 * d21) / den
+    w = (d00 * d21 - d01 * d20) / den
+    return np.stack([1 - v - w, v, w], -1)
+
+
+def _locate_any(pts, root_tri, candidates):
+    """Fallback point location over candidate root lists (one list per point)."""
+    rr = np.zeros(len(pts), np.int64)
+    bb = np.zeros((len(pts), 3))
+    for i, (p, cand) in enumerate(zip(pts, candidates)):
+        b = _bary3(np.repeat(p[None], len(cand), 0), root_tri[cand])
+        k = int(b.min(1).argmax())
+        rr[i], bb[i] = cand[k], b[k]
+    return rr, bb
+
+
+def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=None,
+          cancel=None) -> Solution:
+    """Solve ``scene``; see :mod:`solver` for the callbacks. Raises SolverError or Cancelled."""
+    settings = settings or SolverSettings()
+    settings.validate()
+    scene.validate()
+    report = Report()
+    clock = _Clock(report)
+    tick = Cancellation(progress, cancel)
+    tick("prepare", 0.0, "merging coplanar triangles")
+    L = scene.lights
+    n_in = scene.n_triangles
+    if not scene.baked.any():
+        raise SolverError("nothing to bake: no object is set to bake")
+    has_emitter = (scene.emission.max(1) > 0).any()
+    if len(L) == 0 and not has_emitter:
+        raise SolverError("no lights and no emitters: add a light or an emissive material")
+
+    group = _row_ids(scene.object_id, scene.material_id, scene.rho, scene.emission,
+                     scene.emission_two_sided, scene.baked, scene.occluder)
+    roots = prepare(scene.triangles, group)
+    src = roots.source
+    r_real = len(roots.tri)
+    # virtual emitters: area lights and back faces of two-sided emitters
+    a_tri, a_Le, _ = area_emitters(L)
+    back = np.flatnonzero((scene.emission[src].max(1) > 0) & scene.emission_two_sided[src])
+    v_tri = np.concatenate([a_tri, roots.tri[back][:, [0, 2, 1]]])
+    v_Le = np.concatenate([a_Le, scene.emission[src[back]]])
+    root_tri = np.concatenate([roots.tri, v_tri])
+    nr = len(root_tri)
+    root_rho = np.concatenate([scene.rho[src], np.zeros((len(v_tri), 3))])
+    root_Le = np.concatenate([scene.emission[src], v_Le])
+    root_baked = np.concatenate([scene.baked[src], np.zeros(len(v_tri), bool)])
+    root_region = np.concatenate([roots.region, roots.n_regions + np.arange(len(v_tri))])
+    _, root_area = normals_areas(root_tri)
+    receiver = (root_rho.max(1) > 0) | root_baked
+    weight = np.where(root_baked, 1.0, root_rho.max(1))
+    clock.lap("prepare")
+
+    H = Hierarchy(root_tri, root_rho, np.pi * root_Le, weight)
+    occ_tri = scene.triangles[scene.occluder & ~roots.degenerate]
+    occ = Occluders(occ_tri)
+    extent = 1.0 / occ.scale
+    a_recv = float(root_area[receiver].sum())
+    if a_recv <= 0:
+        raise SolverError("nothing to bake: the baked objects have no area")
+    analytic = np.flatnonzero(L.kind != AREA)
+    # the scene's light (W, max channel): emitting roots plus the analytic lights
+    phi = float(((np.pi * root_Le * root_area[:, None]).sum(0)
+                 + power(L, a_recv)[analytic].sum(0)).max())
+    b_ref = phi / a_recv
+    if not b_ref > 0:
+        raise SolverError("the lights and emitters of the scene emit no light")
+    eps = settings.bf_epsilon * b_ref
+    ref = Refiner(H=H, occ=occ, rng=np.random.default_rng(settings.seed), eps=eps,
+                  min_area=settings.min_area * a_recv, plane_tol=PLANE_TOL * extent,
+                  shadow_rays=settings.shadow_rays, light_samples=settings.light_samples,
+                  tick=tick, memory_budget=settings.memory_budget_mb * 2 ** 20)
+
+    recv_roots = np.flatnonzero(receiver)
+    emit_roots = np.flatnonzero(root_Le.max(1) > 0)
+    linked_src = np.zeros(nr, bool)
+    linked_src[emit_roots] = True
+    tick("link", 0.0, "linking emitters")
+    p, q = np.repeat(recv_roots, len(emit_roots)), np.tile(emit_roots, len(recv_roots))
+    ref.refine_pairs(p, q)
+    Hd_elems = np.zeros((H.n, 3))
+    if len(analytic):
+        pl = np.repeat(recv_roots, len(analytic))
+        ll = np.tile(analytic, len(recv_roots))
+        Hd_elems = ref.refine_lights(L, pl, ll)
+    clock.lap("link")
+
+    def pad(a):
+        return np.concatenate([a, np.zeros((H.n - len(a), 3))])
+
+    tick("solve", 0.0, "gathering")
+    Ht, iters, resid = solve_system(H, ref.links, pad(Hd_elems), settings.residual_tolerance,
+                                    settings.max_iterations, tick)
+    total_iters = iters
+    clock.lap("solve")
+    for mg in range(settings.multigrid_passes):
+        tick("link", (mg + 1) / (settings.multigrid_passes + 1), f"re-refining, pass {mg + 1}")
+        p, q = ref.rerefine(eps)
+        # lazy linking: roots that have become bright sources since
+        bright = (H.B[:nr].max(1) * 1.0 > settings.link_eps * b_ref) & ~linked_src
+        new_src = np.flatnonzero(bright)
+        linked_src[new_src] = True
+        p = np.concatenate([p, np.repeat(recv_roots, len(new_src))])
+        q = np.concatenate([q, np.tile(new_src, len(recv_roots))])
+        ref.refine_pairs(p, q)
+        clock.lap("link")
+        Ht, iters, resid = solve_system(H, ref.links, pad(Hd_elems),
+                                        settings.residual_tolerance, settings.max_iterations,
+                                        tick)
+        total_iters += iters
+        clock.lap("solve")
+
+    tick("evaluate", 0.0, "building the smooth field")
+    fld = Field(H, Ht, root_region)
+    clock.lap("evaluate")
+    report.counts.update(input_triangles=n_in, degenerate_triangles=int(roots.degenerate.sum()),
+                         roots=nr, regions=int(roots.n_regions), elements=int(H.n),
+                         leaves=int((H.first_child < 0).sum()), links=len(ref.links),
+                         rays=int(occ.rays), iterations=int(total_iters),
+                         residual=float(resid), max_level=int(H.level.max()))
+    if ref.capped:
+        report.notes.append("refinement capped by the memory budget")
+    report.counts["refinement_capped"] = bool(ref.capped)
+    return Solution(scene=scene, field_=fld, corner_root=roots.corner_root,
+                    corner_bary=roots.corner_bary, degenerate=roots.degenerate,
+                    root_rho=root_rho, root_Le=root_Le,
+                    root_region=root_region, report=report.as_dict())

@@ -1,0 +1,339 @@
+"""Surface preparation (thesis §5.2): merge coplanar triangles into planar regions and
+re-triangulate them into few, well-shaped root triangles.
+
+Input triangles of one object, one material (and equal optical attributes) that share an
+edge and lie in one plane form a *region*. Each region is re-triangulated from its boundary
+with Blender's constrained Delaunay triangulation (``mathutils.geometry.delaunay_2d_cdt``),
+with Steiner points added where the region is long or large so the roots stay well shaped.
+A 32x32-grid wall (2,048 triangles) becomes 4 roots.
+
+Output, :class:`Roots`:
+
+=============  ===========  ==============================================================
+field          shape/dtype  meaning
+=============  ===========  ==============================================================
+tri            (r,3,3) f8   root triangles, winding as the input's front face
+source         (r,) i8      an input triangle of the root's region (attributes come from it)
+region         (r,) i8      planar region id (smooth interpolation never crosses regions)
+corner_root    (n,3) i8     for every input corner: the root that holds it (-1: degenerate)
+corner_bary    (n,3,3) f8   ... and its barycentric coordinates in that root
+degenerate     (n,) bool    zero-area (or non-finite-normal) input triangles, skipped
+=============  ===========  ==============================================================
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import barycentric_2d, normals_areas
+
+COPLANAR_COS = 1.0 - 1e-6      # normals of merged neighbours differ by < 0.08 degrees
+DEGENERATE_REL_AREA = 1e-14   # relative to the scene extent squared
+_CHUNK = 1 << 21
+
+
+@dataclass(frozen=True)
+class Roots:
+    tri: np.ndarray
+    source: np.ndarray
+    region: np.ndarray
+    corner_root: np.ndarray
+    corner_bary: np.ndarray
+    degenerate: np.ndarray
+
+    @property
+    def n_regions(self) -> int:
+        return int(self.region.max()) + 1 if len(self.region) else 0
+
+
+def _row_ids(*cols: np.ndarray) -> np.ndarray:
+    """Dense ids of equal rows across the given (n, k) or (n,) columns."""
+    stacked = np.concatenate([np.asarray(c, dtype=np.float64).reshape(len(c), -1) for c in cols], 1)
+    stacked = np.ascontiguousarray(stacked)
+    view = stacked.view(np.dtype((np.void, stacked.dtype.itemsize * stacked.shape[1])))
+    return np.unique(view.ravel(), return_inverse=True)[1].astype(np.int64)
+
+
+def connected_components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Component label (0..k-1) of n nodes joined by edges a[i]-b[i]: min-label propagation
+    with pointer jumping, vectorised."""
+    lab = np.arange(n)
+    while True:
+        m = np.minimum(lab[a], lab[b])
+        new = lab.copy()
+        np.minimum.at(new, a, m)
+        np.minimum.at(new, b, m)
+        new = new[new]
+        while True:  # pointer jumping to the root label
+            nxt = new[new]
+            if np.array_equal(nxt, new):
+                break
+            new = nxt
+        if np.array_equal(new, lab):
+            break
+        lab = new
+    return np.unique(lab, return_inverse=True)[1]
+
+
+def prepare(triangles: np.ndarray, group: np.ndarray) -> Roots:
+    """Merge coplanar neighbours of one ``group`` and re-triangulate each region.
+
+    triangles: (n, 3, 3) world positions; group: (n,) ids — only triangles of one group
+    are merged (object, material and optical attributes equal).
+    """
+    n = len(triangles)
+    normal, area = normals_areas(triangles)
+    ext = np.ptp(triangles.reshape(-1, 3), axis=0).max() if n else 1.0
+    degenerate = area <= DEGENERATE_REL_AREA * max(ext, 1e-300) ** 2
+    good = np.flatnonzero(~degenerate)
+
+    # vertices identified exactly within a group, edges keyed by sorted vertex pairs
+    pos = triangles[good].reshape(-1, 3)
+    vid = _row_ids(np.repeat(group[good], 3), pos).reshape(-1, 3)
+    e0 = vid[:, [0, 1, 2]].ravel()
+    e1 = vid[:, [1, 2, 0]].ravel()
+    lo, hi = np.minimum(e0, e1), np.maximum(e0, e1)
+    ekey = lo * (vid.max() + 1 if vid.size else 1) + hi
+    vpos = np.zeros((vid.max() + 1 if vid.size else 0, 3))
+    vpos[vid.ravel()] = pos
+    order = np.argsort(ekey, kind="stable")
+    sk = ekey[order]
+    tri_of = np.repeat(np.arange(len(good)), 3)[order]
+    # an edge used exactly twice: a manifold interior edge candidate for merging
+    starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
+    counts = np.diff(np.r_[starts, len(sk)])
+    pair = starts[counts == 2]
+    ta, tb = tri_of[pair], tri_of[pair + 1]
+    ga, gb = good[ta], good[tb]
+    same = (group[ga] == group[gb]) & ((normal[ga] * normal[gb]).sum(1) > COPLANAR_COS)
+    region_of_good = connected_components(len(good), ta[same], tb[same])
+
+    # interior edges of a region: used twice within it; boundary = the others
+    edge_region = region_of_good[tri_of]
+    interior = np.zeros(len(sk), bool)
+    both = np.r_[pair[same], pair[same] + 1]
+    interior[both] = True
+
+    n_reg = int(region_of_good.max()) + 1 if len(good) else 0
+    reg_sizes = np.bincount(region_of_good, minlength=n_reg)
+
+    roots_tri, roots_src, roots_reg = [], [], []
+    corner_root = np.full((n, 3), -1, np.int64)
+    corner_bary = np.zeros((n, 3, 3))
+
+    # single-triangle regions are their own root (the common case on curved meshes)
+    single = reg_sizes[region_of_good] == 1
+    s_idx = good[single]
+    base = 0
+    roots_tri.append(triangles[s_idx])
+    roots_src.append(s_idx)
+    roots_reg.append(region_of_good[single])
+    corner_root[s_idx] = (np.arange(len(s_idx)) + base)[:, None]
+    corner_bary[s_idx] = np.eye(3)
+    base += len(s_idx)
+
+    multi = np.flatnonzero(reg_sizes > 1)
+    if len(multi):
+        from mathutils.geometry import delaunay_2d_cdt  # Blender's CDT, lazily (see DESIGN)
+        by_region = np.argsort(region_of_good, kind="stable")
+        reg_start = np.r_[0, np.cumsum(reg_sizes)]
+        e_by_region = np.argsort(edge_region, kind="stable")
+        e_start = np.r_[0, np.cumsum(np.bincount(edge_region, minlength=n_reg))]
+        for r in multi:
+            members_local = by_region[reg_start[r]:reg_start[r + 1]]
+            members = good[members_local]
+            eidx = e_by_region[e_start[r]:e_start[r + 1]]
+            slots = order[eidx[~interior[eidx]]]
+            rt = _triangulate_region(triangles[members], normal[members], area[members],
+                                     np.stack([e0[slots], e1[slots]], 1), vpos,
+                                     delaunay_2d_cdt)
+            m = len(rt)
+            roots_tri.append(rt)
+            roots_src.append(np.full(m, members[0]))
+            roots_reg.append(np.full(m, r))
+            cr, cb = _locate_corners(rt, triangles[members])
+            corner_root[members] = cr + base
+            corner_bary[members] = cb
+            base += m
+
+    return Roots(tri=np.concatenate(roots_tri), source=np.concatenate(roots_src).astype(np.int64),
+                 region=np.concatenate(roots_reg).astype(np.int64), corner_root=corner_root,
+                 corner_bary=corner_bary, degenerate=degenerate)
+
+
+def _plane_basis(nrm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Right-handed (u, v) with u x v = nrm."""
+    helper = np.array([1.0, 0, 0]) if abs(nrm[0]) < 0.9 else np.array([0, 1.0, 0])
+    u = np.cross(helper, nrm)
+    u /= np.linalg.norm(u)
+    return u, np.cross(nrm, u)
+
+
+def _inside(pts: np.ndarray, tris2: np.ndarray, tol: float) -> np.ndarray:
+    """Is each 2-D point inside any of the (m, 3, 2) triangles (within tol in bary)?"""
+    out = np.zeros(len(pts), bool)
+    step = max(1, _CHUNK // max(len(tris2), 1))
+    for s in range(0, len(pts), step):
+        b = barycentric_2d(pts[s:s + step, None, :], tris2[None, :, 0], tris2[None, :, 1],
+                           tris2[None, :, 2])
+        out[s:s + step] = (b.min(-1) >= -tol).any(1)
+    return out
+
+
+def _seg_distance(pts: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of 2-D points (k, 2) to the nearest segment a-b (m, 2)."""
+    out = np.full(len(pts), np.inf)
+    d = b - a
+    dd = np.maximum((d * d).sum(1), 1e-300)
+    step = max(1, _CHUNK // max(len(a), 1))
+    for s in range(0, len(pts), step):
+        p = pts[s:s + step, None, :]
+        t = np.clip(((p - a) * d).sum(-1) / dd, 0, 1)
+        q = a + t[..., None] * d
+        out[s:s + step] = np.sqrt(((p - q) ** 2).sum(-1)).min(1)
+    return out
+
+
+def _triangulate_region(rtri, rnormal, rarea, edges_v, vpos, cdt):
+    """CDT of one region's boundary plus Steiner points; returns (m, 3, 3) roots.
+
+    edges_v: (b, 2) boundary edges as global vertex ids; vpos: positions by vertex id.
+    """
+    nrm = (rnormal * rarea[:, None]).sum(0)
+    nrm /= np.linalg.norm(nrm)
+    u, v = _plane_basis(nrm)
+    origin = rtri[0, 0]
+    offset = float(origin @ nrm)
+
+    def to2(p):
+        d = p - origin
+        return np.stack([(d * u).sum(-1), (d * v).sum(-1)], -1)
+
+    edges_v = _drop_straight_vertices(edges_v, vpos)
+    bv, local = np.unique(edges_v, return_inverse=True)
+    local = local.reshape(-1, 2)
+    bpts = to2(vpos[bv])
+    a2, b2 = bpts[local[:, 0]], bpts[local[:, 1]]
+    tris2 = to2(rtri.reshape(-1, 3)).reshape(-1, 3, 2)
+    area = rarea.sum()
+    elen = np.sqrt(((b2 - a2) ** 2).sum(1))
+    spacing = 4.0 * area / elen.sum()  # twice the "inradius" 2A/P: the region's thickness
+    lo, hi = tris2.reshape(-1, 2).min(0), tris2.reshape(-1, 2).max(0)
+    while np.prod(np.ceil((hi - lo) / spacing) + 1) > 4096:
+        spacing *= 1.5
+    # split long boundary edges so that boundary triangles are not slivers
+    nseg = np.maximum(1, np.ceil(elen / spacing - 1e-9).astype(np.int64))
+    verts = [bpts]
+    edges = []
+    nxt_id = len(bpts)
+    long_e = np.flatnonzero(nseg > 1)
+    edges.append(local[nseg == 1])
+    if len(long_e):
+        k = nseg[long_e]
+        e_rep = np.repeat(long_e, k - 1)
+        j = np.concatenate([np.arange(1, kk) for kk in k])
+        t = j / np.repeat(k, k - 1)
+        mids = a2[e_rep] + t[:, None] * (b2[e_rep] - a2[e_rep])
+        mid_id = nxt_id + np.arange(len(mids))
+        verts.append(mids)
+        # chain a -> mids -> b per edge
+        firsts = np.r_[0, np.cumsum(k - 1)[:-1]]
+        chain_s = np.concatenate([np.r_[local[e, 0], mid_id[f:f + kk - 1]]
+                                  for e, f, kk in zip(long_e, firsts, k)])
+        chain_e = np.concatenate([np.r_[mid_id[f:f + kk - 1], local[e, 1]]
+                                  for e, f, kk in zip(long_e, firsts, k)])
+        edges.append(np.stack([chain_s, chain_e], 1))
+        nxt_id += len(mids)
+    # interior Steiner points on a grid, kept well away from the boundary
+    gx = np.arange(lo[0] + spacing / 2, hi[0], spacing)
+    gy = np.arange(lo[1] + spacing / 2, hi[1], spacing)
+    if len(gx) and len(gy):
+        g = np.stack(np.meshgrid(gx, gy), -1).reshape(-1, 2)
+        g = g[_inside(g, tris2, 0.0)]
+        if len(g):
+            g = g[_seg_distance(g, a2, b2) >= 0.45 * spacing]
+        verts.append(g)
+    vcoords = np.concatenate(verts)
+    edges = np.concatenate(edges)
+    scale = max(np.abs(vcoords).max(), 1e-300)
+    out_v, _, out_f, orig_v, _, _ = cdt([tuple(p) for p in vcoords / scale], edges.tolist(),
+                                        [], 0, 1e-12, True)
+    ov2 = np.array([tuple(p) for p in out_v]) * scale
+    # lift to 3-D on the region's plane; boundary input vertices keep their exact positions
+    # so that neighbouring regions still share them bit for bit
+    ov3 = origin + ov2[:, 0:1] * u + ov2[:, 1:2] * v
+    ov3 += (offset - (ov3 * nrm).sum(-1))[:, None] * nrm
+    src = np.array([min(o) if o else -1 for o in orig_v], dtype=np.int64)
+    exact = (src >= 0) & (src < len(bpts))
+    ov3[exact] = vpos[bv[src[exact]]]
+    of = np.array(out_f, dtype=np.int64).reshape(-1, 3)
+    keep = _inside(ov2[of].mean(1), tris2, 1e-9)
+    t3 = ov3[of[keep]]
+    cr = (np.cross(t3[:, 1] - t3[:, 0], t3[:, 2] - t3[:, 0]) * nrm).sum(-1)
+    flip = cr < 0
+    t3[flip] = t3[flip][:, [0, 2, 1]]
+    return t3[np.abs(cr) > 0]
+
+
+def _drop_straight_vertices(edges: np.ndarray, vpos: np.ndarray) -> np.ndarray:
+    """Contract oriented boundary edges (b, 2) through vertices where the boundary runs
+    straight on (one edge in, one out, collinear), so a grid's boundary keeps its corners
+    only."""
+    ids, loc = np.unique(edges, return_inverse=True)
+    loc = loc.reshape(-1, 2)
+    k = len(ids)
+    outdeg = np.bincount(loc[:, 0], minlength=k)
+    indeg = np.bincount(loc[:, 1], minlength=k)
+    nxt = np.full(k, -1)
+    prv = np.full(k, -1)
+    simple = (outdeg == 1) & (indeg == 1)
+    nxt[loc[:, 0]] = loc[:, 1]
+    prv[loc[:, 1]] = loc[:, 0]
+    p = vpos[ids]
+    d_in = p - p[np.where(prv >= 0, prv, np.arange(k))]
+    d_out = p[np.where(nxt >= 0, nxt, np.arange(k))] - p
+    li, lo = np.linalg.norm(d_in, axis=1), np.linalg.norm(d_out, axis=1)
+    cross = np.linalg.norm(np.cross(d_in, d_out), axis=1)
+    straight = simple & (cross <= 1e-9 * li * lo) & ((d_in * d_out).sum(1) > 0)
+    keep = ~straight
+    if keep.all():
+        return edges
+    if not keep.any():  # degenerate loop: keep everything
+        return edges
+    jump = nxt.copy()  # pointer doubling: each vertex's next kept vertex along the loop
+    while True:
+        pending = (jump >= 0) & ~keep[np.maximum(jump, 0)]
+        if not pending.any():
+            break
+        jump[pending] = jump[jump[pending]]
+    starts = loc[:, 0]
+    sel = keep[starts]
+    return np.stack([ids[starts[sel]], ids[jump[starts[sel]]]], 1)
+
+
+def _locate_corners(roots: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each corner of the (k, 3, 3) input triangles: the root of (m, 3, 3) roots that
+    holds it and its barycentric coordinates there (3-D, both on one plane)."""
+    pts = tris.reshape(-1, 3)
+    a, b, c = roots[:, 0], roots[:, 1], roots[:, 2]
+    best = np.zeros(len(pts), np.int64)
+    bary = np.zeros((len(pts), 3))
+    step = max(1, _CHUNK // max(len(roots), 1))
+    for s in range(0, len(pts), step):
+        p = pts[s:s + step, None, :]
+        v0, v1, v2 = b - a, c - a, p - a
+        d00 = (v0 * v0).sum(-1)
+        d01 = (v0 * v1).sum(-1)
+        d11 = (v1 * v1).sum(-1)
+        d20 = (v2 * v0).sum(-1)
+        d21 = (v2 * v1).sum(-1)
+        den = d00 * d11 - d01 * d01
+        bv = (d11 * d20 - d01 * d21) / den
+        bw = (d00 * d21 - d01 * d20) / den
+        bb = np.stack([1 - bv - bw, bv, bw], -1)
+        k = bb.min(-1).argmax(1)
+        best[s:s + step] = k
+        bary[s:s + step] = np.clip(bb[np.arange(len(k)), k], 0, 1)
+    bary /= bary.sum(1, keepdims=True)
+    return best.reshape(-1, 3), bary.reshape(-1, 3, 3)

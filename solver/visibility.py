@@ -1,0 +1,84 @@
+"""Shadow rays through Embree (``embreex``), batched, at any scene scale.
+
+Embree works in float32. Coordinates are shifted to the scene's centre and scaled to a unit
+box before conversion, so a 1 mm and a 10 km scene keep the same relative precision; rays
+start and stop ``RAY_EPSILON`` (in unit-box units) short of their end points so that a
+ray does not hit the surface it leaves or the one it reaches.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+RAY_EPSILON = 2e-6   # of the scene's extent
+BATCH = 1 << 20      # rays per Embree call
+
+
+class Occluders:
+    """The triangles that block light (both sides), ready for segment queries."""
+
+    def __init__(self, tri: np.ndarray):
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        pts = tri.reshape(-1, 3) if len(tri) else np.zeros((1, 3))
+        lo, hi = pts.min(0), pts.max(0)
+        self.centre = 0.5 * (lo + hi)
+        self.scale = 1.0 / max(float((hi - lo).max()), 1e-300)
+        self.count = len(tri)
+        self.rays = 0
+        self._scene = None
+        if len(tri):
+            self._scene = rtcore_scene.EmbreeScene()
+            v = ((tri - self.centre) * self.scale).astype(np.float32)
+            self._mesh = TriangleMesh(self._scene, v)
+
+    def _to_unit(self, p: np.ndarray) -> np.ndarray:
+        return (p - self.centre) * self.scale
+
+    def segments_visible(self, a: np.ndarray, b: np.ndarray, na: np.ndarray | None = None,
+                         nb: np.ndarray | None = None) -> np.ndarray:
+        """(N,) float 1.0 where the open segment a-b (N,3) world points is unblocked.
+
+        na, nb: the surface normals at a and b (N,3); the end points are lifted off their
+        surfaces along them (towards the other end) so grazing rays do not hit the very
+        surfaces they join after float32 rounding."""
+        n = len(a)
+        out = np.ones(n)
+        if self._scene is None or n == 0:
+            return out
+        self.rays += n
+        ua, ub = self._to_unit(a), self._to_unit(b)
+        if na is not None:
+            ua = ua + na * (RAY_EPSILON * np.sign(((ub - ua) * na).sum(1)))[:, None]
+        if nb is not None:
+            ub = ub + nb * (RAY_EPSILON * np.sign(((ua - ub) * nb).sum(1)))[:, None]
+        d = ub - ua
+        length = np.linalg.norm(d, axis=1)
+        ok = length > 3 * RAY_EPSILON
+        d = np.divide(d, length[:, None], out=np.zeros_like(d), where=length[:, None] > 0)
+        org = ua + d * RAY_EPSILON
+        dist = length - 2 * RAY_EPSILON
+        idx = np.flatnonzero(ok)
+        for s in range(0, len(idx), BATCH):
+            j = idx[s:s + BATCH]
+            hit = self._scene.run(org[j].astype(np.float32), d[j].astype(np.float32),
+                                  dists=dist[j].astype(np.float32), query="OCCLUDED")
+            out[j] = (np.asarray(hit) < 0).astype(float)
+        return out
+
+    def rays_visible(self, a: np.ndarray, direction: np.ndarray,
+                     normal: np.ndarray | None = None) -> np.ndarray:
+        """(N,) float 1.0 where the ray from a (N,3) along unit direction escapes."""
+        n = len(a)
+        out = np.ones(n)
+        if self._scene is None or n == 0:
+            return out
+        self.rays += n
+        org = self._to_unit(a) + direction * RAY_EPSILON
+        if normal is not None:
+            org = org + normal * RAY_EPSILON
+        for s in range(0, n, BATCH):
+            hit = self._scene.run(org[s:s + BATCH].astype(np.float32),
+                                  direction[s:s + BATCH].astype(np.float32), query="OCCLUDED")
+            out[s:s + BATCH] = (np.asarray(hit) < 0).astype(float)
+        return out

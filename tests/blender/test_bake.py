@@ -1,0 +1,244 @@
+"""bpy.ops.radiosity.bake() and the write-back: the attribute, ownership, failures.
+
+Everything runs against the installed zip (``addon`` fixture) and the real ``bpy``.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+
+import bpy
+import numpy as np
+import pytest
+
+
+def _mod(addon, name):
+    return importlib.import_module(f"{addon.__name__}.{name}")
+
+
+def _sha(path) -> str:
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+def _solver_ready(addon) -> bool:
+    """True once the lead's solver is in the installed zip (the stub raises)."""
+    solver = _mod(addon, "solver")
+    scene = solver.SolverScene.build(np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float),
+                                     lights=solver.Lights.from_list(
+                                         [dict(kind="POINT", position=(0.2, 0.2, 1.0))]))
+    try:
+        solver.solve(scene, solver.SolverSettings.preset("DRAFT"))
+    except NotImplementedError:
+        return False
+    return True
+
+
+needs_solver = pytest.mark.usefixtures("solver")
+
+
+@pytest.fixture
+def solver(addon):
+    if not _solver_ready(addon):
+        pytest.skip("solver/solve.py is not written yet")
+
+
+def grid_plane(name, size=2.0, cuts=4, location=(0, 0, 0)):
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=cuts, y_subdivisions=cuts, size=size,
+                                    location=location)
+    ob = bpy.context.object
+    ob.name = name
+    ob.data.name = name
+    return ob
+
+
+def point_light(location=(0, 0, 2), energy=100.0):
+    ld = bpy.data.lights.new("Lamp", 'POINT')
+    ld.energy = energy
+    ld.shadow_soft_size = 0.0
+    ob = bpy.data.objects.new("Lamp", ld)
+    ob.location = location
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+def corner_positions(ob) -> np.ndarray:
+    me = ob.data
+    co = np.empty(len(me.vertices) * 3)
+    me.vertices.foreach_get("co", co)
+    vi = np.empty(len(me.loops), dtype=np.int32)
+    me.loops.foreach_get("vertex_index", vi)
+    return co.reshape(-1, 3)[vi]
+
+
+def colours(me, name) -> np.ndarray:
+    attr = me.color_attributes[name]
+    out = np.empty(len(attr.data) * 4, dtype=np.float32)
+    attr.data.foreach_get("color", out)
+    return out.reshape(-1, 4)
+
+
+def test_written_attribute_survives_save_and_reload(addon, clean_scene, tmp_path):
+    """write_attributes() stores exactly the given per-corner values, as a CORNER
+    FLOAT_COLOR attribute that is active and the render colour, and they come back from
+    disk unchanged."""
+    extract = _mod(addon, "blender.extract")
+    write = _mod(addon, "blender.write")
+    ob = grid_plane("Floor")
+    ob.location = (1.0, 2.0, 3.0)
+    ob.rotation_euler = (0.3, 0.2, 0.1)
+    point_light()
+    ex = extract.extract(bpy.context.evaluated_depsgraph_get(), clean_scene)
+    assert [t.mesh.name for t in ex.targets] == ["Floor"]
+    # a value that identifies each corner: its world position
+    values = ex.scene.triangles.copy()
+    write.write_attributes(ex, values, "Radiosity")
+
+    me = ob.data
+    attr = me.color_attributes["Radiosity"]
+    assert (attr.domain, attr.data_type) == ('CORNER', 'FLOAT_COLOR')
+    assert me.color_attributes.active_color_name == "Radiosity"
+    assert me.color_attributes[me.color_attributes.render_color_index].name == "Radiosity"
+    mw = np.array(ob.matrix_world)
+    world = corner_positions(ob) @ mw[:3, :3].T + mw[:3, 3]
+    got = colours(me, "Radiosity")
+    np.testing.assert_allclose(got[:, :3], world, rtol=0, atol=1e-5)
+    np.testing.assert_array_equal(got[:, 3], 1.0)
+
+    path = str(tmp_path / "baked.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    me2 = bpy.data.objects["Floor"].data
+    np.testing.assert_array_equal(colours(me2, "Radiosity"), got)
+    assert me2.color_attributes.active_color_name == "Radiosity"
+    assert list(me2[write.OWNER_KEY]) == ["Radiosity"]
+
+
+def test_failed_bake_no_lights_changes_nothing(addon, clean_scene, tmp_path):
+    """No lights and no emitters: ERROR report, CANCELLED, and the data is exactly as it
+    was: a copy saved after the failed bake is byte-for-byte the copy saved before it, the
+    file on disk is untouched, and no report file appears."""
+    grid_plane("Floor")
+    clean_scene.radiosity.report_path = str(tmp_path / "report.json")
+    path = str(tmp_path / "scene.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    on_disk = _sha(path)
+    before = str(tmp_path / "before.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=before, copy=True)
+
+    with pytest.raises(RuntimeError, match="no lights and no emissive"):
+        bpy.ops.radiosity.bake()
+
+    after = str(tmp_path / "after.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=after, copy=True)
+    assert _sha(after) == _sha(before)
+    assert _sha(path) == on_disk
+    assert not (tmp_path / "report.json").exists()
+    assert len(bpy.data.objects["Floor"].data.color_attributes) == 0
+
+
+def test_nothing_to_bake_is_an_error(addon, clean_scene):
+    ob = grid_plane("Floor")
+    ob.radiosity.participation = 'OCCLUDER'
+    point_light()
+    with pytest.raises(RuntimeError, match="nothing to bake"):
+        bpy.ops.radiosity.bake()
+    assert len(ob.data.color_attributes) == 0
+
+
+def test_user_attribute_of_the_same_name_is_never_replaced(addon, clean_scene):
+    ob = grid_plane("Floor")
+    point_light()
+    mine = ob.data.color_attributes.new("Radiosity", 'BYTE_COLOR', 'POINT')
+    mine.data.foreach_set("color", np.full(len(mine.data) * 4, 0.5, dtype=np.float32))
+    with pytest.raises(RuntimeError, match="did not create"):
+        bpy.ops.radiosity.bake()
+    attr = ob.data.color_attributes["Radiosity"]
+    assert (attr.domain, attr.data_type) == ('POINT', 'BYTE_COLOR')
+    assert len(ob.data.color_attributes) == 1
+    assert "radiosity_baker_attributes" not in ob.data
+
+
+def test_rebake_replaces_only_its_own_attribute(addon, clean_scene):
+    """A second write replaces the bake's attribute; the user's own attributes stay
+    bit-for-bit, and the user's active colour is the only other thing that changes."""
+    extract = _mod(addon, "blender.extract")
+    write = _mod(addon, "blender.write")
+    ob = grid_plane("Floor")
+    point_light()
+    user = ob.data.color_attributes.new("Paint", 'FLOAT_COLOR', 'CORNER')
+    paint = np.random.default_rng(1).random(len(user.data) * 4).astype(np.float32)
+    user.data.foreach_set("color", paint)
+    uv_before = len(ob.data.uv_layers)
+    n_attr_before = len(ob.data.attributes)
+    for k in (1.0, 2.0):
+        ex = extract.extract(bpy.context.evaluated_depsgraph_get(), clean_scene)
+        write.write_attributes(ex, np.full((ex.scene.n_triangles, 3, 3), k), "Radiosity")
+    me = ob.data
+    assert [a.name for a in me.color_attributes] == ["Paint", "Radiosity"]
+    assert len(me.attributes) == n_attr_before + 1
+    assert len(me.uv_layers) == uv_before
+    np.testing.assert_array_equal(colours(me, "Paint").ravel(), paint)
+    np.testing.assert_array_equal(colours(me, "Radiosity")[:, :3], 2.0)
+
+
+def test_linked_library_mesh_is_an_error(addon, clean_scene, tmp_path):
+    lib_path = str(tmp_path / "lib.blend")
+    grid_plane("LibFloor")
+    bpy.ops.wm.save_as_mainfile(filepath=lib_path)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    with bpy.data.libraries.load(lib_path, link=True) as (src, dst):
+        dst.objects = ["LibFloor"]
+    bpy.context.scene.collection.objects.link(dst.objects[0])
+    point_light()
+    with pytest.raises(RuntimeError, match="linked from .* read-only"):
+        bpy.ops.radiosity.bake()
+    # as an occluder it is fine to have it in the scene (nothing to bake, though)
+    assert dst.objects[0].data.library is not None
+
+
+def test_multi_user_mesh_gets_the_mean_of_its_users(addon, clean_scene):
+    extract = _mod(addon, "blender.extract")
+    write = _mod(addon, "blender.write")
+    a = grid_plane("A")
+    b = bpy.data.objects.new("B", a.data)
+    b.location = (0, 0, 4)
+    clean_scene.collection.objects.link(b)
+    point_light(location=(0, 0, 2))
+    ex = extract.extract(bpy.context.evaluated_depsgraph_get(), clean_scene)
+    assert len(ex.targets) == 1 and sorted(ex.targets[0].users) == ["A", "B"]
+    values = np.repeat(ex.scene.triangles[:, :, 2:3], 3, axis=2)  # z: 0 for A, 4 for B
+    write.write_attributes(ex, values, "Radiosity")
+    np.testing.assert_allclose(colours(a.data, "Radiosity")[:, :3], 2.0, atol=1e-6)
+
+
+@needs_solver
+def test_bake_operator_end_to_end(addon, clean_scene, tmp_path):
+    """The real solver through the operator: attribute, report, and a lit plane."""
+    ob = grid_plane("Floor", cuts=8)
+    point_light(location=(0, 0, 2), energy=100.0)
+    props = clean_scene.radiosity
+    props.output = 'IRRADIANCE'
+    props.quality = 'MEDIUM'
+    props.report_path = str(tmp_path / "r.json")
+    assert bpy.ops.radiosity.bake() == {'FINISHED'}
+    got = colours(ob.data, "Radiosity")[:, :3]
+    # point light, radius 0: E/pi = P/(4 pi) cos / r^2 / pi, below the light: 100/(4 pi^2 4)
+    pos = corner_positions(ob)
+    r2 = (pos ** 2).sum(1) + 4.0
+    expected = 100.0 / (4 * np.pi) * (2.0 / np.sqrt(r2)) / r2 / np.pi
+    assert abs(got.mean() / expected.mean() - 1) < 0.03
+    report = json.load(open(tmp_path / "r.json"))
+    assert set(report["phases"]) >= {"extract", "cluster", "localise", "link", "solve",
+                                     "write"}
+    assert set(report["counts"]) >= {"input_triangles", "clusters", "elements", "links",
+                                     "rays"}
+    assert report["counts"]["input_triangles"] == 2 * 8 * 8
+    assert report["method"] == "LOCALISED" and report["settings"]["bf_epsilon"] > 0
+    path = str(tmp_path / "b.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    np.testing.assert_array_equal(colours(bpy.data.objects["Floor"].data, "Radiosity")[:, :3],
+                                  got)

@@ -1,0 +1,165 @@
+"""Bakes through ``bpy.ops.radiosity.bake()`` against Cycles.
+
+- one small scene per light type (floor + back wall, so there is indirect light too),
+  against a fresh Cycles DIFFUSE bake (DIRECT + INDIRECT, no COLOR, target VERTEX_COLORS):
+  the mean E/pi over each receiving mesh within 3 %;
+- the Cornell box (``scenes.cornell``) against helper A's cached Cycles reference
+  (``benchmarks/data/cornell_cycles.npz``): per-wall mean within 3 %, per-vertex RMS
+  relative error within 8 %.
+
+Scenes are built with ``scenes.blender_build.build`` and Cycles is run with
+``scripts/cycles_reference.py``'s own ``bake`` (the settings of the reference bakes).
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+if str(REPO / "scripts") not in sys.path:
+    sys.path.insert(0, str(REPO / "scripts"))
+
+import cycles_reference as cref  # noqa: E402
+from scenes.cornell import cornell_box, grid_quad  # noqa: E402
+from scenes.description import MeshObject, SceneDescription  # noqa: E402
+
+CYCLES_SAMPLES = 64      # the test compares means over ~600 vertices: noise << 1 %
+RECEIVERS = ("floor", "wall")
+
+
+def _solver_ready(addon) -> bool:
+    solver = importlib.import_module(f"{addon.__name__}.solver")
+    scene = solver.SolverScene.build(np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float),
+                                     lights=solver.Lights.from_list(
+                                         [dict(kind="POINT", position=(0.2, 0.2, 1.0))]))
+    try:
+        solver.solve(scene, solver.SolverSettings.preset("DRAFT"))
+    except NotImplementedError:
+        return False
+    return True
+
+
+@pytest.fixture
+def solver(addon):
+    if not _solver_ready(addon):
+        pytest.skip("solver/solve.py is not written yet")
+
+
+def per_vertex(me, name) -> np.ndarray:
+    """(V,3) mean of a CORNER colour attribute's RGB over each vertex's corners."""
+    col = np.empty(len(me.loops) * 4, dtype=np.float32)
+    me.color_attributes[name].data.foreach_get("color", col)
+    vi = np.empty(len(me.loops), dtype=np.int64)
+    me.loops.foreach_get("vertex_index", vi)
+    n = np.bincount(vi, minlength=len(me.vertices))
+    s = np.stack([np.bincount(vi, col[c::4].astype(float), len(me.vertices))
+                  for c in range(3)], axis=1)
+    return s / np.maximum(n, 1)[:, None]
+
+
+def _down(tilt_x=0.0, tilt_y=0.0):
+    d = np.array([tilt_x, tilt_y, -1.0])
+    return tuple(d / np.linalg.norm(d))
+
+
+LIGHTS = {
+    "point": dict(kind="POINT", position=(0.3, -0.2, 1.4), energy=60.0, radius=0.0),
+    "point_radius": dict(kind="POINT", position=(0.3, -0.2, 1.4), energy=60.0, radius=0.4,
+                         soft_falloff=True),
+    "spot_blend": dict(kind="SPOT", position=(0.0, -0.6, 1.6), direction=_down(0.0, 0.5),
+                       energy=150.0, radius=0.0, spot_size=float(np.radians(70)),
+                       spot_blend=0.4),
+    "sun": dict(kind="SUN", direction=_down(0.4, 0.7), energy=2.0, angle=0.0),
+    "area_square": dict(kind="AREA", position=(0.0, -0.3, 1.5), direction=_down(0.2, 0.1),
+                        shape="SQUARE", size=0.6, energy=40.0),
+    "area_rectangle": dict(kind="AREA", position=(0.0, -0.3, 1.5), direction=_down(0, 0.2),
+                           shape="RECTANGLE", size=0.8, size_y=0.3, energy=40.0),
+    "area_disk": dict(kind="AREA", position=(0.0, -0.3, 1.5), direction=_down(),
+                      shape="DISK", size=0.6, energy=40.0),
+    "area_ellipse": dict(kind="AREA", position=(0.0, -0.3, 1.5), direction=_down(0.1, 0),
+                         shape="ELLIPSE", size=0.8, size_y=0.4, energy=40.0),
+}
+
+
+def light_scene(kind: str) -> SceneDescription:
+    """Floor (3 x 3 m at z=0) and back wall (y=+1.5, 2 m high), 12 x 12 quads each."""
+    objects = [
+        MeshObject("floor", *grid_quad((-1.5, -1.5, 0), (3, 0, 0), (0, 3, 0), 12), rho=0.6),
+        MeshObject("wall", *grid_quad((-1.5, 1.5, 0), (3, 0, 0), (0, 0, 2), 12),
+                   rho=(0.7, 0.5, 0.3)),
+    ]
+    lights = []
+    if kind == "emissive_mesh":
+        # a 0.6 m square panel at z = 1.5, emitting from both faces (Emission shader)
+        objects.append(MeshObject("panel", *grid_quad((-0.3, -0.6, 1.5), (0, 0.6, 0),
+                                                      (0.6, 0, 0), 1),
+                                  rho=0.0, emission=(12.0, 12.0, 12.0)))
+    else:
+        row = dict(LIGHTS[kind])
+        d = np.array(row.get("direction", (0, 0, -1.0)))
+        u = np.cross((0, 1.0, 0), d) if abs(d[1]) < 0.9 else np.cross((1.0, 0, 0), d)
+        row.setdefault("axis_u", tuple(u / np.linalg.norm(u)))
+        lights.append(row)
+    return SceneDescription(objects=objects, lights=lights)
+
+
+def _radiosity_bake(objs, names, quality="MEDIUM"):
+    scene = bpy.context.scene
+    props = scene.radiosity
+    props.output = 'IRRADIANCE'
+    props.quality = quality
+    assert bpy.ops.radiosity.bake() == {'FINISHED'}
+    return {n: per_vertex(objs[n].data, props.attribute_name) for n in names}
+
+
+@pytest.mark.parametrize("kind", [*LIGHTS, "emissive_mesh"])
+def test_light_type_matches_cycles(addon, solver, kind):
+    desc = light_scene(kind)
+    objs = cref.new_scene(desc)
+    ref, _ = cref.bake(desc, objs, CYCLES_SAMPLES, seed=1)
+    ours = _radiosity_bake(objs, RECEIVERS)
+    for name in RECEIVERS:
+        m_ref, m_ours = ref[name].mean(), ours[name].mean()
+        assert m_ref > 1e-3, f"{kind}: {name} is not lit in Cycles"
+        assert abs(m_ours / m_ref - 1) < 0.03, \
+            f"{kind}/{name}: mean E/pi {m_ours:.5f} vs Cycles {m_ref:.5f}"
+
+
+CORNELL_REF = REPO / "benchmarks" / "data" / "cornell_cycles.npz"
+
+
+@pytest.mark.skipif(not CORNELL_REF.exists(), reason="no cached Cycles reference yet")
+def test_cornell_box_matches_cycles_reference(addon, solver):
+    ref = np.load(CORNELL_REF, allow_pickle=False)
+    desc = cornell_box(int(ref["grid"]))
+    names = [str(n) for n in ref["objects"]]
+    objs = cref.new_scene(desc)
+    for n in names:  # same geometry as the reference
+        np.testing.assert_allclose(_positions(objs[n]), ref[f"position/{n}"], atol=1e-5)
+    ours = _radiosity_bake(objs, names)
+    errs = {}
+    for n in names:
+        m_ref, m_ours = ref[f"value/{n}"].mean(), ours[n].mean()
+        errs[n] = m_ours / m_ref - 1
+    a = np.concatenate([ours[n].ravel() for n in names])
+    b = np.concatenate([ref[f"value/{n}"].ravel() for n in names])
+    m = b > 1e-6
+    rms = float(np.sqrt(np.mean(((a[m] - b[m]) / b[m]) ** 2)))
+    print("cornell mean rel err per wall:", {k: round(v, 4) for k, v in errs.items()},
+          "RMS rel err:", round(rms, 4))
+    walls = [n for n in names if n in ("floor", "ceiling", "back", "left", "right")]
+    assert walls, names
+    for n in walls:
+        assert abs(errs[n]) < 0.03, f"{n}: mean E/pi off by {100 * errs[n]:.1f} %"
+    assert rms < 0.08
+
+
+def _positions(ob):
+    co = np.empty(len(ob.data.vertices) * 3)
+    ob.data.vertices.foreach_get("co", co)
+    return co.reshape(-1, 3)
