@@ -9,7 +9,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import sys
 import time
 
 import bpy
@@ -112,7 +111,8 @@ def bake_scene(scene, depsgraph, progress=None, cancel=None, write_report=True) 
     phases["extract"] = ex.seconds
     phases["write"] = t_write
     counts = {k: 0 for k in COUNTS}
-    counts.update({k: int(v) for k, v in sreport.get("counts", {}).items()})
+    counts.update({k: (v.item() if hasattr(v, "item") else v)
+                   for k, v in sreport.get("counts", {}).items()})
     counts["input_triangles"] = ex.scene.n_triangles
     counts["lights"] = len(ex.scene.lights)
     counts["meshes_written"] = len(ex.targets)
@@ -150,7 +150,3 @@ def _json_default(o):
     except ImportError:
         pass
     return str(o)
-
-
-def log(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)

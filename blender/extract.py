@@ -167,6 +167,9 @@ def extract(depsgraph, scene=None) -> Extraction:
                 continue
             if object_settings(orig).participation == 'IGNORE':
                 continue
+            if getattr(ob.data, "use_temperature", False):
+                warnings.append(f"light '{orig.name}': colour temperature is ignored (its "
+                                f"RGB colour is used)")
             light_rows.append(_light_row(ob.data, _matrix(inst.matrix_world)))
             continue
         if ob.type not in MESH_LIKE:
@@ -197,6 +200,9 @@ def extract(depsgraph, scene=None) -> Extraction:
                 tv = tv[:, [0, 2, 1]]
                 tl = tl[:, [0, 2, 1]]
             tri = world[tv]
+            if not np.isfinite(tri).all():
+                raise ExtractError(f"'{orig.name}' has non-finite (NaN or infinite) vertex "
+                                   f"coordinates")
 
             label = orig.name if not inst.is_instance or inst.parent is None \
                 else f"{inst.parent.original.name} > {orig.name}"

@@ -188,7 +188,8 @@ def build(source_dir: Path, output_dir: Path, force: bool = False) -> list[Path]
     if not isinstance(wheels, list):
         raise BuildError("blender_manifest.toml: wheels must be a list")
     zips = expected_zips(manifest, output_dir)
-    if not force and all(z.is_file() for z in zips):
+    have_wheels = all((source_dir / w).is_file() for w in wheels)
+    if not force and have_wheels and all(z.is_file() for z in zips):
         oldest = min(z.stat().st_mtime for z in zips)
         if oldest > newest_source_mtime(source_dir):
             print("build: up to date (%s)" % ", ".join(z.name for z in zips))

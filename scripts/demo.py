@@ -87,7 +87,8 @@ def main(argv=None) -> int:
             ob.visible_camera = False
             continue
         mat = bpy.data.materials.new(f"Preview {ob.name}")
-        mat.use_nodes = True
+        if bpy.app.version < (5, 0, 0):
+            mat.use_nodes = True
         nt = mat.node_tree
         nt.nodes.clear()
         col = nt.nodes.new("ShaderNodeVertexColor")

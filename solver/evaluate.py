@@ -23,7 +23,7 @@ from .geometry import child_bary
 from .hierarchy import Hierarchy
 
 
-MEAN_MATCHING_STEPS = int(__import__("os").environ.get("MM", 4))
+MEAN_MATCHING_STEPS = 4
 
 
 def _keys(region: np.ndarray, pts: np.ndarray) -> np.ndarray:

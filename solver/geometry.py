@@ -91,8 +91,10 @@ def points_at(tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
     return np.einsum("nkc,ncx->nkx", bary, tri)
 
 
-def barycentric_2d(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Barycentric coordinates of 2-D points p (..., 2) in triangles a, b, c (..., 2)."""
+def barycentric(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates (..., 3) of points p (..., d) in triangles a, b, c (..., d),
+    2-D or 3-D (points off a 3-D triangle's plane are projected onto it); a degenerate
+    triangle gives coordinates (1, 0, 0)."""
     v0, v1, v2 = b - a, c - a, p - a
     d00 = (v0 * v0).sum(-1)
     d01 = (v0 * v1).sum(-1)

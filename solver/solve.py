@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import SolverError
 from .evaluate import Field
-from .geometry import normals_areas
+from .geometry import barycentric, normals_areas
 from .gather import solve_system
 from .hierarchy import Hierarchy
 from .lights import area_emitters, power
@@ -137,14 +137,7 @@ class Solution:
 
 
 def _bary3(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    v0, v1, v2 = b - a, c - a, p - a
-    d00, d01, d11 = (v0 * v0).sum(-1), (v0 * v1).sum(-1), (v1 * v1).sum(-1)
-    d20, d21 = (v2 * v0).sum(-1), (v2 * v1).sum(-1)
-    den = d00 * d11 - d01 * d01
-    v = (d11 * d20 - d01 * d21) / den
-    w = (d00 * d21 - d01 * d20) / den
-    return np.stack([1 - v - w, v, w], -1)
+    return barycentric(p, tri[:, 0], tri[:, 1], tri[:, 2])
 
 
 def _locate_any(pts, root_tri, candidates):
@@ -180,7 +173,6 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
                      scene.emission_two_sided, scene.baked, scene.occluder)
     roots = prepare(scene.triangles, group)
     src = roots.source
-    r_real = len(roots.tri)
     # virtual emitters: area lights and back faces of two-sided emitters
     a_tri, a_Le, _ = area_emitters(L)
     back = np.flatnonzero((scene.emission[src].max(1) > 0) & scene.emission_two_sided[src])

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import barycentric_2d, normals_areas
+from .geometry import barycentric, normals_areas
 
 COPLANAR_COS = 1.0 - 1e-6      # normals of merged neighbours differ by < 0.08 degrees
 DEGENERATE_REL_AREA = 1e-14   # relative to the scene extent squared
@@ -175,7 +175,7 @@ def _inside(pts: np.ndarray, tris2: np.ndarray, tol: float) -> np.ndarray:
     out = np.zeros(len(pts), bool)
     step = max(1, _CHUNK // max(len(tris2), 1))
     for s in range(0, len(pts), step):
-        b = barycentric_2d(pts[s:s + step, None, :], tris2[None, :, 0], tris2[None, :, 1],
+        b = barycentric(pts[s:s + step, None, :], tris2[None, :, 0], tris2[None, :, 1],
                            tris2[None, :, 2])
         out[s:s + step] = (b.min(-1) >= -tol).any(1)
     return out
@@ -273,7 +273,7 @@ def _triangulate_region(rtri, rnormal, rarea, edges_v, vpos, cdt):
     cr = (np.cross(t3[:, 1] - t3[:, 0], t3[:, 2] - t3[:, 0]) * nrm).sum(-1)
     flip = cr < 0
     t3[flip] = t3[flip][:, [0, 2, 1]]
-    return t3[np.abs(cr) > 0]
+    return t3[np.abs(cr) > 1e-12 * area]
 
 
 def _drop_straight_vertices(edges: np.ndarray, vpos: np.ndarray) -> np.ndarray:
@@ -316,22 +316,13 @@ def _locate_corners(roots: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np
     """For each corner of the (k, 3, 3) input triangles: the root of (m, 3, 3) roots that
     holds it and its barycentric coordinates there (3-D, both on one plane)."""
     pts = tris.reshape(-1, 3)
-    a, b, c = roots[:, 0], roots[:, 1], roots[:, 2]
     best = np.zeros(len(pts), np.int64)
     bary = np.zeros((len(pts), 3))
     step = max(1, _CHUNK // max(len(roots), 1))
     for s in range(0, len(pts), step):
-        p = pts[s:s + step, None, :]
-        v0, v1, v2 = b - a, c - a, p - a
-        d00 = (v0 * v0).sum(-1)
-        d01 = (v0 * v1).sum(-1)
-        d11 = (v1 * v1).sum(-1)
-        d20 = (v2 * v0).sum(-1)
-        d21 = (v2 * v1).sum(-1)
-        den = d00 * d11 - d01 * d01
-        bv = (d11 * d20 - d01 * d21) / den
-        bw = (d00 * d21 - d01 * d20) / den
-        bb = np.stack([1 - bv - bw, bv, bw], -1)
+        # a sliver root (degenerate) gets (1, 0, 0) and so never beats a real container
+        bb = barycentric(pts[s:s + step, None, :], roots[None, :, 0], roots[None, :, 1],
+                         roots[None, :, 2])
         k = bb.min(-1).argmax(1)
         best[s:s + step] = k
         bary[s:s + step] = np.clip(bb[np.arange(len(k)), k], 0, 1)

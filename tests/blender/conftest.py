@@ -46,3 +46,11 @@ def clean_scene(addon):
     bpy.ops.wm.read_homefile(use_empty=True)
     assert rb_profile.MODULE_NAME in bpy.context.preferences.addons
     return bpy.context.scene
+
+
+@pytest.fixture
+def solver(addon):
+    """The solver package inside the installed extension."""
+    import importlib
+
+    return importlib.import_module(f"{addon.__name__}.solver")

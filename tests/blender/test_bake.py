@@ -21,26 +21,11 @@ def _sha(path) -> str:
     return hashlib.sha256(open(path, "rb").read()).hexdigest()
 
 
-def _solver_ready(addon) -> bool:
-    """True once the lead's solver is in the installed zip (the stub raises)."""
-    solver = _mod(addon, "solver")
-    scene = solver.SolverScene.build(np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float),
-                                     lights=solver.Lights.from_list(
-                                         [dict(kind="POINT", position=(0.2, 0.2, 1.0))]))
-    try:
-        solver.solve(scene, solver.SolverSettings.preset("DRAFT"))
-    except NotImplementedError:
-        return False
-    return True
 
 
 needs_solver = pytest.mark.usefixtures("solver")
 
 
-@pytest.fixture
-def solver(addon):
-    if not _solver_ready(addon):
-        pytest.skip("solver/solve.py is not written yet")
 
 
 def grid_plane(name, size=2.0, cuts=4, location=(0, 0, 0)):
@@ -242,3 +227,86 @@ def test_bake_operator_end_to_end(addon, clean_scene, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=path)
     np.testing.assert_array_equal(colours(bpy.data.objects["Floor"].data, "Radiosity")[:, :3],
                                   got)
+
+
+def test_scene_settings_to_solver_settings(addon, clean_scene):
+    props_mod = _mod(addon, "properties")
+    SolverSettings = _mod(addon, "solver").SolverSettings
+    props = clean_scene.radiosity
+    assert (props.target, props.output, props.attribute_name, props.method,
+            props.recursion_depth, props.quality) == ('VERTEX_COLORS', 'RADIANCE',
+                                                      "Radiosity", 'LOCALISED', 1, 'MEDIUM')
+    props.seed = 7
+    props.quality = 'HIGH'
+    high = SolverSettings.preset("HIGH")
+    s = props_mod.solver_settings(props)
+    assert s == SolverSettings.preset("HIGH", seed=7, **{
+        k: v for k, v in dict(method='LOCALISED', recursion_depth=1, use_lod=False).items()
+        if k in {f.name for f in __import__("dataclasses").fields(SolverSettings)}})
+    # the preset's thresholds are shown in the expert fields
+    assert props.shadow_rays == high.shadow_rays
+    assert props.bf_epsilon == pytest.approx(high.bf_epsilon, rel=1e-6)
+    # editing a threshold by hand switches to CUSTOM, and CUSTOM uses the fields
+    props.shadow_rays = 3
+    assert props.quality == 'CUSTOM'
+    props.bf_epsilon = 0.02
+    props.link_epsilon = 0.001
+    s = props_mod.solver_settings(props)
+    assert (s.shadow_rays, s.seed) == (3, 7)
+    assert s.bf_epsilon == pytest.approx(0.02, rel=1e-6)
+    assert s.link_eps == pytest.approx(0.001, rel=1e-6)
+    with pytest.raises(__import__("dataclasses").FrozenInstanceError):
+        s.seed = 1
+    bpy.ops.mesh.primitive_plane_add()
+    o = bpy.context.object.radiosity
+    assert (o.participation, o.role) == ('BAKE', 'AUTO')
+
+
+def test_every_property_has_a_tooltip_and_the_panel_is_registered(addon):
+    props_mod = _mod(addon, "properties")
+    for cls in props_mod.classes:
+        for p in cls.bl_rna.properties:
+            if p.identifier in ("rna_type", "name"):
+                continue
+            assert p.description, f"{cls.__name__}.{p.identifier} has no tooltip"
+    panel = getattr(bpy.types, "RADIOSITY_PT_bake")
+    assert panel.bl_context == "render"
+    assert hasattr(bpy.types, "RADIOSITY_OT_bake")
+    assert bpy.types.RADIOSITY_OT_bake.bl_idname == "radiosity.bake"
+    assert {'REGISTER', 'UNDO'} <= set(bpy.types.RADIOSITY_OT_bake.bl_options)
+
+
+def test_solver_error_is_reported_and_nothing_written(addon, clean_scene):
+    """A scene the solver rejects (a NaN vertex) is an ERROR report, not a traceback."""
+    ob = grid_plane("Floor")
+    good = grid_plane("Good", location=(0, 0, -1))
+    point_light()
+    ob.data.vertices[0].co = (float("nan"), 0.0, 0.0)
+    with pytest.raises(RuntimeError, match="non-finite"):
+        bpy.ops.radiosity.bake()
+    assert len(ob.data.color_attributes) == 0 and len(good.data.color_attributes) == 0
+
+
+@needs_solver
+def test_radiance_is_reflectance_times_irradiance(addon, clean_scene, capfd):
+    """Output RADIANCE = rho E/pi on a non-emitting surface; IRRADIANCE = E/pi; and the
+    background bake prints progress lines."""
+    ob = grid_plane("Floor", cuts=4)
+    mat = bpy.data.materials.new("Grey")
+    bsdf = next(n for n in mat.node_tree.nodes if n.type == 'BSDF_PRINCIPLED')
+    bsdf.inputs["Base Color"].default_value = (0.5, 0.25, 0.75, 1.0)
+    ob.data.materials.append(mat)
+    point_light()
+    props = clean_scene.radiosity
+    props.quality = 'DRAFT'
+    props.output = 'IRRADIANCE'
+    bpy.ops.radiosity.bake()
+    irr = colours(ob.data, "Radiosity")[:, :3].copy()
+    props.output = 'RADIANCE'
+    bpy.ops.radiosity.bake()
+    rad = colours(ob.data, "Radiosity")[:, :3]
+    np.testing.assert_allclose(rad, irr * np.array([0.5, 0.25, 0.75]), rtol=1e-5)
+    assert irr.min() > 0
+    if bpy.app.background:
+        out = capfd.readouterr().out
+        assert "Radiosity: extract" in out and "Radiosity: write" in out

@@ -268,7 +268,8 @@ def test_light_in_instanced_collection(addon, clean_scene):
 
 def _material(name, build):
     m = bpy.data.materials.new(name)
-    m.use_nodes = True
+    if bpy.app.version < (5, 0, 0):
+        m.use_nodes = True
     nt = m.node_tree
     for n in list(nt.nodes):
         if n.type != 'OUTPUT_MATERIAL':
@@ -339,22 +340,8 @@ def test_materials(addon, clean_scene):
 
 # --- the same bakes (needs the solver) ---------------------------------------------------
 
-def _solver_ready(addon) -> bool:
-    solver = _mod(addon, "solver")
-    scene = solver.SolverScene.build(np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float),
-                                     lights=solver.Lights.from_list(
-                                         [dict(kind="POINT", position=(0.2, 0.2, 1.0))]))
-    try:
-        solver.solve(scene, solver.SolverSettings.preset("DRAFT"))
-    except NotImplementedError:
-        return False
-    return True
 
 
-@pytest.fixture
-def solver(addon):
-    if not _solver_ready(addon):
-        pytest.skip("solver/solve.py is not written yet")
 
 
 def _stage(scene):
@@ -480,3 +467,37 @@ def test_deforming_modifier_stack_bakes_like_applied(addon, clean_scene, solver)
     k2, v2 = _corner_table(ob)
     _assert_same_bake(k1, v1, k2, v2)
     assert v1.max() > 0
+
+
+def test_geometry_node_instances(addon, clean_scene):
+    """Instance on Points of an object: each instance is extracted in world space and
+    written back to the instanced object's mesh; the instancer's own (now empty) mesh adds
+    nothing."""
+    light("Sun", 'SUN')
+    cube = add_cube("Piece")
+    cube.location = (0, 0, -10)  # the original stays visible, as a separate object
+    bpy.ops.mesh.primitive_plane_add(size=2, location=(0, 0, 1))
+    host = bpy.context.object
+    host.name = "Scatter"
+    ng = bpy.data.node_groups.new("Scatter", 'GeometryNodeTree')
+    ng.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
+    ng.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
+    gi, go = ng.nodes.new('NodeGroupInput'), ng.nodes.new('NodeGroupOutput')
+    iop = ng.nodes.new('GeometryNodeInstanceOnPoints')
+    info = ng.nodes.new('GeometryNodeObjectInfo')
+    info.inputs["Object"].default_value = cube
+    info.inputs["As Instance"].default_value = True
+    ng.links.new(gi.outputs[0], iop.inputs["Points"])
+    ng.links.new(info.outputs["Geometry"], iop.inputs["Instance"])
+    ng.links.new(iop.outputs[0], go.inputs[0])
+    host.modifiers.new("GN", 'NODES').node_group = ng
+    ex = _extract(addon, clean_scene)
+    assert sorted(ex.object_names) == ["Piece"] + ["Scatter > Piece"] * 4
+    assert [t.mesh.name for t in ex.targets] == ["Piece"]
+    assert len(ex.targets[0].users) == 5
+    tri = ex.scene.triangles
+    inst = np.array([n.startswith("Scatter") for n in ex.object_names])[ex.scene.object_id]
+    centres = tri[inst].reshape(4, -1, 3, 3).mean(axis=(1, 2))  # 12 triangles per cube
+    corners = np.array([[x, y, 1.0] for x in (-1, 1) for y in (-1, 1)])
+    np.testing.assert_allclose(centres[np.lexsort(centres.T[::-1])],
+                               corners[np.lexsort(corners.T[::-1])], atol=1e-6)

@@ -8,7 +8,6 @@ import json
 
 import bpy
 import numpy as np
-import pytest
 
 
 def _cli(addon):
@@ -19,22 +18,8 @@ def _sha(path) -> str:
     return hashlib.sha256(open(path, "rb").read()).hexdigest()
 
 
-def _solver_ready(addon) -> bool:
-    solver = importlib.import_module(f"{addon.__name__}.solver")
-    scene = solver.SolverScene.build(np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float),
-                                     lights=solver.Lights.from_list(
-                                         [dict(kind="POINT", position=(0.2, 0.2, 1.0))]))
-    try:
-        solver.solve(scene, solver.SolverSettings.preset("DRAFT"))
-    except NotImplementedError:
-        return False
-    return True
 
 
-@pytest.fixture
-def solver(addon):
-    if not _solver_ready(addon):
-        pytest.skip("solver/solve.py is not written yet")
 
 
 def _save_scene(path, lit=True, name="Floor"):

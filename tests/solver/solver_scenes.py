@@ -1,0 +1,47 @@
+"""Small procedural scenes and closed forms shared by the solver tests (numpy only)."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def grid(n: int, origin, du, dv) -> np.ndarray:
+    """An n x n quad grid over origin + [0,1] du + [0,1] dv as (2 n^2, 3, 3) triangles whose
+    front face is du x dv."""
+    origin, du, dv = (np.asarray(a, float) for a in (origin, du, dv))
+    g = np.linspace(0.0, 1.0, n + 1)
+    X, Y = np.meshgrid(g, g)
+    P = origin + X[..., None] * du + Y[..., None] * dv
+    a, b = P[:-1, :-1].reshape(-1, 3), P[:-1, 1:].reshape(-1, 3)
+    c, d = P[1:, 1:].reshape(-1, 3), P[1:, :-1].reshape(-1, 3)
+    return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+
+
+def parallel_rectangles(X: float, Y: float) -> float:
+    """Coaxial parallel rectangles a x b at distance c, X = a/c, Y = b/c (Howell C-11)."""
+    s = np.sqrt
+    return 2 / (np.pi * X * Y) * (
+        np.log(s((1 + X * X) * (1 + Y * Y) / (1 + X * X + Y * Y)))
+        + X * s(1 + Y * Y) * np.arctan(X / s(1 + Y * Y)) + Y * s(1 + X * X) * np.arctan(Y / s(1 + X * X))
+        - X * np.arctan(X) - Y * np.arctan(Y))
+
+
+def perpendicular_rectangles(W: float, H: float) -> float:
+    """Perpendicular rectangles sharing an edge of length l, W = w/l, H = h/l (Howell C-14)."""
+    A = W * np.arctan(1 / W) + H * np.arctan(1 / H) - np.sqrt(H * H + W * W) * np.arctan(
+        1 / np.sqrt(H * H + W * W))
+    t1 = (1 + W * W) * (1 + H * H) / (1 + W * W + H * H)
+    t2 = (W * W * (1 + W * W + H * H) / ((1 + W * W) * (W * W + H * H))) ** (W * W)
+    t3 = (H * H * (1 + H * H + W * W) / ((1 + H * H) * (H * H + W * W))) ** (H * H)
+    return (A + 0.25 * np.log(t1 * t2 * t3)) / (np.pi * W)
+
+
+def point_to_parallel_rectangle(px, py, h, x0, x1, y0, y1):
+    """Differential area facing a parallel rectangle [x0,x1] x [y0,y1] at height h, from
+    the point (px, py): sums of the corner-rectangle formula (Howell B-3), vectorised."""
+    def corner(a, b):
+        A, B = a / h, b / h
+        return np.sign(A) * np.sign(B) / (2 * np.pi) * (
+            np.abs(A) / np.sqrt(1 + A * A) * np.arctan(np.abs(B) / np.sqrt(1 + A * A))
+            + np.abs(B) / np.sqrt(1 + B * B) * np.arctan(np.abs(A) / np.sqrt(1 + B * B)))
+    return (corner(x1 - px, y1 - py) - corner(x0 - px, y1 - py)
+            - corner(x1 - px, y0 - py) + corner(x0 - px, y0 - py))

@@ -1,0 +1,59 @@
+"""Form factors against closed forms, through the whole solver (refined links)."""
+import numpy as np
+import pytest
+
+from solver import Lights, SolverScene, SolverSettings, solve
+
+from solver_scenes import grid, parallel_rectangles, perpendicular_rectangles
+
+
+def _transfer(receiver, emitter):
+    """Mean irradiance on `receiver` from an emitter of radiosity 1: the form factor."""
+    T = np.concatenate([receiver, emitter])
+    n = len(receiver)
+    sc = SolverScene.build(T, rho=0.0, emission=np.r_[np.zeros(n), np.ones(len(emitter))][:, None] / np.pi * np.ones(3),
+                           emission_two_sided=False, object_id=np.r_[np.zeros(n), np.ones(len(emitter))],
+                           baked=np.r_[np.ones(n), np.zeros(len(emitter))].astype(bool))
+    sol = solve(sc, SolverSettings.preset("MEDIUM"))
+    sel = np.zeros(len(T), bool)
+    sel[:n] = True
+    return sol.flux(sel)["incident"][0] / (np.abs(np.cross(receiver[:, 1] - receiver[:, 0], receiver[:, 2] - receiver[:, 0])).sum() / 2)
+
+
+def test_coaxial_parallel_squares():
+    recv = grid(1, (0, 0, 0), (1, 0, 0), (0, 1, 0))
+    emit = grid(1, (0, 0, 1), (0, 1, 0), (1, 0, 0))  # facing down
+    F = _transfer(recv, emit)
+    assert F == pytest.approx(parallel_rectangles(1.0, 1.0), rel=0.01)
+
+
+def test_perpendicular_rectangles_sharing_an_edge():
+    recv = grid(1, (0, 0, 0), (1, 0, 0), (0, 2, 0))          # 1 x 2 floor, edge along y
+    emit = grid(1, (0, 0, 0), (0, 2, 0), (0, 0, 0.5))        # 2 x 0.5 wall facing +x
+    F = _transfer(recv, emit)
+    # receiver width w = 1 (x), emitter height h = 0.5, common edge l = 2
+    assert F == pytest.approx(perpendicular_rectangles(1.0 / 2.0, 0.5 / 2.0), rel=0.01)
+
+
+def test_differential_area_to_coaxial_disk():
+    R, h, P = 0.4, 1.0, 30.0
+    plane = grid(24, (-1, -1, 0), (2, 0, 0), (0, 2, 0))
+    L = Lights.from_list([dict(kind="AREA", shape="DISK", size=2 * R, energy=P,
+                               position=(0, 0, h), direction=(0, 0, -1))])
+    sol = solve(SolverScene.build(plane, rho=0.0, lights=L), SolverSettings.preset("MEDIUM"))
+    v = sol.corner_values("IRRADIANCE").reshape(-1, 3)
+    p = plane.reshape(-1, 3)
+    centre = np.flatnonzero((p ** 2).sum(1) < 1e-12)
+    radiance = P / (np.pi * np.pi * R * R)
+    expect = radiance * R * R / (h * h + R * R)  # E/pi = L F
+    np.testing.assert_allclose(v[centre], expect, rtol=0.01)
+
+
+def test_reciprocity_of_the_link_form_factors():
+    a = grid(1, (0, 0, 0), (1, 0, 0), (0, 1, 0))
+    b = grid(1, (1.2, 0, 0.1), (0, 0, 1), (0, 1, 0))  # facing -x, towards a's side
+    Fab = _transfer(a, b)
+    Fba = _transfer(b, a)
+    area_a, area_b = 1.0, 1.0
+    assert area_a * Fab == pytest.approx(area_b * Fba, rel=0.01)
+    assert Fab > 0.01

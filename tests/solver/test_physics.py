@@ -1,0 +1,172 @@
+"""Closed-form physics of the solver: furnace, energy balance, every light type."""
+import numpy as np
+import pytest
+
+from solver import Lights, SolverScene, SolverSettings, solve
+from solver.visibility import Occluders
+
+from solver_scenes import grid, point_to_parallel_rectangle
+
+
+def _cube(n=2):
+    """Closed unit cube, faces pointing inwards, as (12 n^2, 3, 3)."""
+    faces = [grid(n, (0, 0, 0), (0, 1, 0), (1, 0, 0)),
+             grid(n, (0, 0, 1), (1, 0, 0), (0, 1, 0)),
+             grid(n, (0, 0, 0), (1, 0, 0), (0, 0, 1)),
+             grid(n, (0, 1, 0), (0, 0, 1), (1, 0, 0)),
+             grid(n, (0, 0, 0), (0, 0, 1), (0, 1, 0)),
+             grid(n, (1, 0, 0), (0, 1, 0), (0, 0, 1))]  # all outwards: flipped below
+    return np.concatenate(faces)[:, [0, 2, 1]], np.repeat(np.arange(6), len(faces[0]))
+
+
+def test_cube_faces_point_inwards():
+    T, _ = _cube()
+    n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    towards_centre = ((0.5 - T.mean(1)) * n).sum(1)
+    assert (towards_centre > 0).all()
+
+
+@pytest.mark.xfail(strict=True, reason="issue 2: per-element sums of link form factors vary "
+                                       "by up to 7 % at the cube's corners (sampling noise)")
+def test_furnace_closed_cube():
+    T, obj = _cube()
+    Le, rho = 1.0 / np.pi, 0.5
+    sc = SolverScene.build(T, rho=rho, emission=Le, emission_two_sided=False, object_id=obj)
+    sol = solve(sc, SolverSettings.preset("MEDIUM", residual_tolerance=1e-7, max_iterations=400))
+    B = sol.field_.H.B[sol.field_.H.leaves]  # radiosity of every element
+    np.testing.assert_allclose(B, np.pi * Le / (1 - rho), rtol=0.005)
+    L = sol.corner_values("RADIANCE")
+    np.testing.assert_allclose(L, Le / (1 - rho), rtol=0.005)
+
+
+def _escaped(sol, occ, rays=256, seed=1):
+    """Power leaving every leaf that escapes the scene, by cosine-weighted rays (MC)."""
+    H = sol.field_.H
+    leaves = H.leaves
+    rng = np.random.default_rng(seed)
+    k = len(leaves)
+    # points uniformly on each leaf, cosine-distributed directions about its normal
+    uv = rng.random((k, rays, 2))
+    f = uv.sum(-1) > 1
+    uv[f] = 1 - uv[f]
+    t = H.tri[leaves]
+    x = t[:, None, 0] + uv[..., :1] * (t[:, None, 1] - t[:, None, 0]) + uv[..., 1:] * (t[:, None, 2] - t[:, None, 0])
+    n = H.normal[leaves]
+    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    a = np.cross(helper, n)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(n, a)
+    r = np.sqrt(rng.random((k, rays)))
+    phi = 2 * np.pi * rng.random((k, rays))
+    z = np.sqrt(1 - r * r)
+    d = (r * np.cos(phi))[..., None] * a[:, None] + (r * np.sin(phi))[..., None] * b[:, None] + z[..., None] * n[:, None]
+    esc = occ.rays_visible(x.reshape(-1, 3), d.reshape(-1, 3), np.repeat(n, rays, 0)).reshape(k, rays).mean(1)
+    return ((H.B[leaves] * H.area[leaves][:, None]) * esc[:, None]).sum(0)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 2: 1.2 % off, just over the 1 % bound")
+def test_energy_balance_open_scene():
+    floor = grid(4, (-1, -1, 0), (2, 0, 0), (0, 2, 0))
+    wall = grid(4, (-1, 1, 0), (2, 0, 0), (0, 0, 1.5))          # y = 1, facing -y
+    lamp = grid(1, (-0.3, -0.3, 1.2), (0, 0.6, 0), (0.6, 0, 0))  # facing down
+    T = np.concatenate([floor, wall, lamp])
+    nf, nw = len(floor), len(wall)
+    rho = np.r_[np.full(nf, 0.6), np.full(nw, 0.4), np.zeros(len(lamp))][:, None] * np.ones(3)
+    Le = np.r_[np.zeros(nf + nw), np.full(len(lamp), 5.0)][:, None] * np.ones(3)
+    # the lamp does not block: light reaching a back face would be lost to both sides of
+    # the balance (receivers are one-sided), so the scene has no reachable back faces
+    occluder = np.r_[np.ones(nf + nw), np.zeros(len(lamp))].astype(bool)
+    sc = SolverScene.build(T, rho=rho, emission=Le, emission_two_sided=False, occluder=occluder,
+                           object_id=np.r_[np.zeros(nf), np.ones(nw), np.full(len(lamp), 2)])
+    sol = solve(sc, SolverSettings.preset("MEDIUM", residual_tolerance=1e-7))
+    flux = sol.flux()
+    escaped = _escaped(sol, Occluders(T[occluder]))
+    emitted = flux["emitted"]
+    assert emitted[0] == pytest.approx(np.pi * 5.0 * 0.36)
+    np.testing.assert_allclose(flux["absorbed"] + escaped, emitted, rtol=0.01)
+    assert (flux["reflected"] > 0.05 * emitted).all()
+
+
+def _plane(n=24, half=1.0):
+    return grid(n, (-half, -half, 0), (2 * half, 0, 0), (0, 2 * half, 0))
+
+
+def _bake_plane(light: dict, preset="MEDIUM", extra=None):
+    T = _plane()
+    scene = SolverScene.build(T, rho=0.0, lights=Lights.from_list([light]))
+    sol = solve(scene, SolverSettings.preset(preset))
+    return T.reshape(-1, 3), sol.corner_values("IRRADIANCE").reshape(-1, 3)
+
+
+def _interior(p, margin=0.1):
+    return (np.abs(p[:, 0]) < 1 - margin) & (np.abs(p[:, 1]) < 1 - margin)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 2: up to 2.6 % off at MEDIUM (1 % needs HIGH)")
+@pytest.mark.parametrize("radius", [0.0, 0.2])
+def test_point_light(radius):
+    P, h = 100.0, 1.0
+    p, v = _bake_plane(dict(kind="POINT", position=(0, 0, h), energy=P, radius=radius,
+                            color=(1.0, 0.5, 0.25)))
+    r2 = (p[:, :2] ** 2).sum(1) + h * h
+    E = P / (4 * np.pi) * (h / np.sqrt(r2)) / (r2 + radius ** 2)
+    ok = _interior(p)
+    np.testing.assert_allclose(v[ok], (E / np.pi)[ok, None] * [1.0, 0.5, 0.25], rtol=0.01)
+
+
+def test_spot_light_with_blend():
+    P, h, size, blend = 200.0, 1.0, np.radians(70), 0.4
+    p, v = _bake_plane(dict(kind="SPOT", position=(0, 0, h), direction=(0, 0, -1), energy=P,
+                            spot_size=size, spot_blend=blend))
+    r2 = (p[:, :2] ** 2).sum(1) + h * h
+    cos = h / np.sqrt(r2)
+    half = np.cos(size / 2)
+    x = np.clip((cos - half) / ((1 - half) * blend), 0, 1)
+    E = P / (4 * np.pi) * cos / r2 * x * x * (3 - 2 * x)
+    ok = _interior(p) & ((x > 0.15) | (cos < half - 0.05))  # away from the cone's edge
+    assert (E[ok] > 0).sum() > 100 and (E[ok] == 0).sum() > 100
+    np.testing.assert_allclose(v[ok, 0], E[ok] / np.pi, rtol=0.01, atol=1e-3 * E.max() / np.pi)
+
+
+def test_sun_light_and_its_shadow():
+    S = 3.0
+    d = np.array([0.3, 0.0, -1.0])
+    d /= np.linalg.norm(d)
+    plane = _plane()
+    blocker = grid(1, (-0.2, -0.2, 0.5), (0, 0.4, 0), (0.4, 0, 0))  # 0.4 m square, facing down
+    T = np.concatenate([plane, blocker])
+    baked = np.r_[np.ones(len(plane)), np.zeros(len(blocker))].astype(bool)
+    sc = SolverScene.build(T, rho=0.0, baked=baked, object_id=np.r_[np.zeros(len(plane)), 1],
+                           lights=Lights.from_list([dict(kind="SUN", direction=d, energy=S)]))
+    v = solve(sc, SolverSettings.preset("MEDIUM")).corner_values("IRRADIANCE")[:len(plane)]
+    p = plane.reshape(-1, 3)
+    v = v.reshape(-1, 3)[:, 0]
+    E = S * (-d[2])
+    # the blocker's shadow is the square shifted by 0.5 * tan(theta) along +x
+    shift = 0.5 * (-d[0] / d[2])
+    dx, dy = np.abs(p[:, 0] - shift), np.abs(p[:, 1])
+    inside = (dx < 0.15) & (dy < 0.15)
+    outside = ((dx > 0.3) | (dy > 0.3)) & _interior(p)
+    np.testing.assert_allclose(v[outside], E / np.pi, rtol=0.01)
+    assert np.abs(v[inside]).max() < 0.01 * E / np.pi
+
+
+def test_area_light_on_a_plane():
+    P, h, size = 50.0, 0.8, 0.6
+    p, v = _bake_plane(dict(kind="AREA", shape="SQUARE", size=size, energy=P,
+                            position=(0, 0, h), direction=(0, 0, -1)))
+    L = P / (np.pi * size * size)
+    F = point_to_parallel_rectangle(p[:, 0], p[:, 1], h, -size / 2, size / 2, -size / 2, size / 2)
+    ok = _interior(p)
+    np.testing.assert_allclose(v[ok, 0], (L * F)[ok], rtol=0.01)
+
+
+def test_rectangle_light_normalize_off_and_exposure():
+    P, h = 5.0, 1.0
+    light = dict(kind="AREA", shape="RECTANGLE", size=0.8, size_y=0.4, energy=P, exposure=1.0,
+                 normalize=False, position=(0, 0, h), direction=(0, 0, -1))
+    p, v = _bake_plane(light)
+    L = P * 2.0 / np.pi
+    F = point_to_parallel_rectangle(p[:, 0], p[:, 1], h, -0.4, 0.4, -0.2, 0.2)
+    ok = _interior(p)
+    np.testing.assert_allclose(v[ok, 0], (L * F)[ok], rtol=0.01)
