@@ -40,12 +40,13 @@ def main() -> None:
         profiler.start()
     t0 = time.perf_counter()
     sol = solve(scene, settings)
+    values = sol.corner_values("IRRADIANCE")  # the final gather is part of the bake's cost
     seconds = time.perf_counter() - t0
     if profiler:
         profiler.stop()
-    pv = per_vertex(desc, corners, sol.corner_values("IRRADIANCE"))
+    pv = per_vertex(desc, corners, values)
     rels = []
-    print(f"preset {args.preset}: solve {seconds:.2f} s")
+    print(f"preset {args.preset}: solve + evaluation at every corner {seconds:.2f} s")
     print("phases:", {k: round(v, 3) for k, v in sol.report["phases"].items()})
     print("counts:", sol.report["counts"])
     print(f"{'object':10s} {'mean ours / Cycles (r, g, b)':32s} RMS rel")

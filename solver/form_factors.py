@@ -6,15 +6,15 @@ energy leaving p that reaches q), so that p gathers irradiance ``H_p = sum_q F_p
 - :func:`facing` classifies pairs by the signed distances of each triangle's corners to the
   other's plane: NONE (no transfer possible), FULL, or PARTIAL (one straddles the other's
   plane — thesis §3.3 and Figure 3.6, where the centre-to-centre estimate goes wrong).
-- :func:`point_to_disk` is the differential-area to disk estimate (thesis Eq. 2.34):
-  ``F = A_q cos1 cos2 / (pi r^2 + A_q)``.
 - :func:`point_to_triangle` is the exact unoccluded form factor from a differential area to a
-  triangle wholly in front of it (Lambert's contour integral); links between FULL-facing
-  elements average it over jittered receiver points, times each point's shadow ray, so
-  touching elements (the corners of a room) are not underestimated as disk estimates are.
-- :func:`sampled` is the ray-cast form factor of §3.3 (``RaycastFF``): K point pairs, each a
-  disk of area A_q/K, optionally weighted by visibility; it serves PARTIAL pairs in the
-  oracle and every accepted link (with the shadow rays' visibility).
+  triangle wholly in front of it (Lambert's contour integral). It replaces the thesis's
+  point-to-disk estimate (Eq. 2.34, ``A cos1 cos2 / (pi r^2 + A)``) everywhere — in the
+  oracle and in the links — because the disk estimate is far off for large, near sources:
+  measured here, 17 % low for two perpendicular unit squares sharing an edge at 4 samples,
+  and 25-30 % off for links from a room's corner to a nearby wall root.
+- :func:`point_to_clipped_triangle` does the same for PARTIAL pairs, clipping the source to
+  the receiver point's hemisphere: the sampling fix of §3.3 (the thesis's ``RaycastFF``)
+  without the bias of its disk-per-sample estimate, which underestimates near pairs.
 """
 from __future__ import annotations
 
@@ -37,36 +37,63 @@ def facing(tri_p, n_p, c_p, tri_q, n_q, c_q, tol) -> np.ndarray:
     return code
 
 
-def point_to_disk(x, nx, y, ny, area_y) -> np.ndarray:
-    """Differential area at x (normal nx) to a disk of area_y at y (normal ny); (...,)."""
-    d = y - x
-    r2 = (d * d).sum(-1)
-    inv = 1.0 / np.sqrt(np.maximum(r2, 1e-300))
-    c1 = np.maximum((d * nx).sum(-1) * inv, 0.0)
-    c2 = np.maximum(-(d * ny).sum(-1) * inv, 0.0)
-    return area_y * c1 * c2 / (np.pi * r2 + area_y)
-
-
-def sampled(x, nx, y, ny, area_y, vis=None) -> np.ndarray:
-    """Ray-cast form factor from K point pairs per row: x, y (k,K,3) on receiver and source,
-    nx, ny (k,3) normals, area_y (k,), vis (k,K) in {0,1} or None. Returns (k,)."""
-    K = x.shape[1]
-    a = (area_y / K)[:, None]
-    f = point_to_disk(x, nx[:, None, :], y, ny[:, None, :], a)
-    if vis is not None:
-        f = f * vis
-    return f.sum(1)
+def _contour(P: np.ndarray, x: np.ndarray, nx: np.ndarray) -> np.ndarray:
+    """Lambert's contour integral: form factor from differential areas at x (k,K,3) with
+    normals nx (k,3) to the polygons with corners P (k,K,m,3), |sum_i gamma_i g_i . n| / 2 pi
+    (gamma_i the angle an edge subtends, g_i the unit normal of the plane through x and the
+    edge). Written out per component: this is the solver's innermost loop."""
+    R = P - x[:, :, None, :]
+    R /= np.maximum(np.sqrt((R * R).sum(-1, keepdims=True)), 1e-300)
+    Rn = np.roll(R, -1, axis=2)
+    ax, ay, az = R[..., 0], R[..., 1], R[..., 2]
+    bx, by, bz = Rn[..., 0], Rn[..., 1], Rn[..., 2]
+    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    s = np.sqrt(cx * cx + cy * cy + cz * cz)
+    gamma = np.arctan2(s, ax * bx + ay * by + az * bz)
+    n = nx[:, None, None, :]
+    cn = cx * n[..., 0] + cy * n[..., 1] + cz * n[..., 2]
+    term = np.divide(gamma * cn, s, out=np.zeros_like(s), where=s > 0)
+    return np.abs(term.sum(-1)) / (2.0 * np.pi)
 
 
 def point_to_triangle(x, nx, tri) -> np.ndarray:
     """Exact form factor from differential areas at x (k,K,3) with normals nx (k,3) to the
     triangles tri (k,3,3), assumed wholly in front of x's plane; (k,K)."""
-    R = tri[:, None, :, :] - x[:, :, None, :]                      # (k,K,3 corners,3)
-    R = R / np.maximum(np.linalg.norm(R, axis=-1, keepdims=True), 1e-300)
-    Rn = np.roll(R, -1, axis=2)
-    c = np.cross(R, Rn)
-    s = np.linalg.norm(c, axis=-1)
-    gamma = np.arctan2(s, (R * Rn).sum(-1))
-    g = np.divide(c, s[..., None], out=np.zeros_like(c), where=s[..., None] > 0)
-    f = (gamma * (g * nx[:, None, None, :]).sum(-1)).sum(-1) / (2.0 * np.pi)
-    return np.clip(np.abs(np.nan_to_num(f)), 0.0, 1.0)
+    P = np.broadcast_to(tri[:, None], x.shape[:2] + (3, 3))
+    return np.clip(np.nan_to_num(_contour(P, x, nx)), 0.0, 1.0)
+
+
+def point_to_clipped_triangle(x, nx, tri, nq) -> np.ndarray:
+    """Exact form factor from differential areas at x (k,K,3), normals nx (k,3), to the part
+    of each triangle tri (k,3,3) (front normal nq (k,3)) in front of x's plane: the §3.3
+    configuration where one element straddles the other's plane. The triangle is clipped
+    (Sutherland-Hodgman, one plane) to a polygon of at most 4 corners, held in 6 slots
+    where unused slots repeat the previous corner (zero-length edges add nothing to
+    Lambert's contour integral); points behind the source's plane get 0. Rows whose
+    triangle is wholly in front take the 3-corner path. (k,K)."""
+    V = np.broadcast_to(tri[:, None], x.shape[:2] + (3, 3))
+    d = np.einsum("kjcx,kx->kjc", V - x[:, :, None, :], nx)
+    front_of_q = np.einsum("kjx,kx->kj", x - tri[:, None, 0], nq) > 0
+    f = np.zeros(x.shape[:2])
+    whole = (d >= 0).all(-1) & front_of_q
+    rows = whole.all(1)
+    if rows.any():
+        f[rows] = point_to_triangle(x[rows], nx[rows], tri[rows])
+    cut = ~rows & front_of_q.any(1)
+    if not cut.any():
+        return f
+    V, d, x_, nx_ = V[cut], d[cut], x[cut], nx[cut]
+    Vn, dn = np.roll(V, -1, axis=2), np.roll(d, -1, axis=2)
+    keep = d >= 0
+    cross = (d > 0) & (dn < 0) | (d < 0) & (dn > 0)
+    t = np.divide(d, d - dn, out=np.zeros_like(d), where=cross)
+    P = np.stack([V, V + t[..., None] * (Vn - V)], 3).reshape(x_.shape[:2] + (6, 3))
+    ok = np.stack([keep, cross], 3).reshape(x_.shape[:2] + (6,))
+    for _ in range(2):  # forward fill, cyclically, from the previous valid slot
+        for s in range(6):
+            fill = ~ok[..., s] & ok[..., s - 1]
+            P[..., s, :][fill] = P[..., s - 1, :][fill]
+            ok[..., s] |= fill
+    g = _contour(P, x_, nx_)
+    f[cut] = np.where(ok.any(-1) & front_of_q[cut], np.nan_to_num(g), 0.0)
+    return np.clip(f, 0.0, 1.0)

@@ -8,6 +8,10 @@ One Jacobi iteration on the hierarchy:
 - leaves: ``B = Be + rho * Ht``;
 - pull: walk the levels bottom up, each parent's B = area-weighted mean of its 4 children.
 
+After convergence each element also gets the spread of the leaf radiosities below it
+(``H.Brange``), which the refinement oracle uses: a link to a large source with a bright
+spot misstates the transfer even when the form factor is accurate.
+
 The residual is max |B_new - B| / max B over elements; iteration stops under the tolerance.
 """
 from __future__ import annotations
@@ -35,12 +39,13 @@ def solve_system(H: Hierarchy, links: Links, Hd: np.ndarray, tolerance: float,
     recv, src, F = links.recv, links.src, links.F
     B = H.B.copy()
     Ht = np.zeros((n, 3))
+    exposed = H.exposure[src][:, None]  # sources radiate from their exposed part only
     residual, it = np.inf, 0
     for it in range(1, max_iterations + 1):
         if tick is not None:
             tick("solve", min(1.0, it / max_iterations), f"iteration {it}")
         G = Hd.copy()
-        FB = F[:, None] * B[src]
+        FB = F[:, None] * B[src] / exposed
         for c in range(3):
             G[:, c] += np.bincount(recv, FB[:, c], minlength=n)
         Ht = G
@@ -55,4 +60,16 @@ def solve_system(H: Hierarchy, links: Links, Hd: np.ndarray, tolerance: float,
         if residual < tolerance:
             break
     H.B = B
+    H.Brange = radiosity_range(H, B, pulls)
     return Ht, it, residual
+
+
+def radiosity_range(H: Hierarchy, B: np.ndarray, pulls) -> np.ndarray:
+    """(n,) spread (max - min over the brightest channel) of the leaf radiosities under
+    each element: how far a link to the element as a whole misstates its light."""
+    lum = B.max(1)
+    lo, hi = lum.copy(), lum.copy()
+    for par, kids, _ in pulls:  # bottom up
+        lo[par] = lo[kids].min(1)
+        hi[par] = hi[kids].max(1)
+    return hi - lo

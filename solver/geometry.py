@@ -7,13 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
-# R_d low-discrepancy sequences (Roberts 2018): well stratified for any sample count.
-# R2 for points in one triangle; R4 for point *pairs* on two triangles, so that the pairs
-# cover the product of the two triangles (two rotated R2 sets would be correlated).
+# The R2 low-discrepancy sequence (Roberts 2018): well stratified for any sample count.
 _PHI2 = 1.32471795724474602596
 _R2 = np.array([1.0 / _PHI2, 1.0 / _PHI2 ** 2])
-_PHI4 = 1.16730397826141868425
-_R4 = 1.0 / _PHI4 ** np.arange(1, 5)
 
 
 def _fold(uv: np.ndarray) -> np.ndarray:
@@ -79,11 +75,14 @@ def sample_bary(count: int, samples: int, rng: np.random.Generator) -> np.ndarra
 
 def sample_bary_pairs(count: int, samples: int, rng: np.random.Generator
                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Stratified point pairs on two triangles: two (count, samples, 3) barycentric arrays
-    from one rotated R4 sequence per row."""
-    k = np.arange(1, samples + 1)[:, None] * _R4[None, :]
-    u = (k[None, :, :] + rng.random((count, 1, 4))) % 1.0
-    return _fold(u[..., :2].copy()), _fold(u[..., 2:].copy())
+    """Stratified point pairs on two triangles: two (count, samples, 3) barycentric arrays,
+    each a rotated R2 set; the second is shuffled per row so that the pairs cover the
+    product of the two triangles (the same sequence on both sides would pair
+    correlated points)."""
+    bp = sample_bary(count, samples, rng)
+    bq = sample_bary(count, samples, rng)
+    perm = rng.permuted(np.tile(np.arange(samples), (count, 1)), axis=1)
+    return bp, np.take_along_axis(bq, perm[..., None], axis=1)
 
 
 def points_at(tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
@@ -106,3 +105,10 @@ def barycentric(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> n
     v = (d11 * d20 - d01 * d21) / den
     w = (d00 * d21 - d01 * d20) / den
     return np.stack([1.0 - v - w, v, w], -1)
+
+
+def point_keys(region: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Exact identity of points (k,3) within regions (k,): a void view of their bytes, for
+    np.unique (a corner shared by several triangles of one region is one point)."""
+    rows = np.ascontiguousarray(np.concatenate([region[:, None].astype(np.float64), pts], 1))
+    return rows.view(np.dtype((np.void, 32))).ravel()

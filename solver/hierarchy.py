@@ -16,6 +16,10 @@ first_child  (n,) i8       row of child 0 (children are first_child + 0..3), -1 
 level        (n,) i8       0 for roots
 slot         (n,) i8       which child of its parent (0..3, see geometry.subdivide)
 B            (n,3) f8      radiosity estimate (W/m^2), per channel
+Brange       (n,) f8       spread of the leaf radiosities below the element (after a solve)
+boost        (n,) f8       oracle weight for dim receivers (1 until a solve; see solve.py)
+rays_cast    (n,) f8       shadow rays cast from the element's points (as a source) ...
+rays_inside  (n,) f8       ... and how many of them started inside a closed object
 ===========  ============  ================================================================
 
 Per-root attributes (``rho``, emitted radiosity ``Be`` = pi L_e, ``weight`` of the
@@ -30,7 +34,7 @@ from .geometry import normals_areas, subdivide
 
 class Hierarchy:
     _FIELDS = ("tri", "normal", "centre", "area", "root", "parent", "first_child", "level",
-               "slot", "B", "rho", "Be", "weight")
+               "slot", "B", "Brange", "rho", "Be", "weight", "boost", "rays_cast", "rays_inside")
 
     def __init__(self, root_tri: np.ndarray, rho: np.ndarray, Be: np.ndarray,
                  weight: np.ndarray):
@@ -48,9 +52,13 @@ class Hierarchy:
         self.level = np.zeros(r, np.int64)
         self.slot = np.zeros(r, np.int64)
         self.B = Be.copy()
+        self.Brange = np.zeros(r)
+        self.rays_cast = np.zeros(r)
+        self.rays_inside = np.zeros(r)
         self.rho = rho.copy()
         self.Be = Be.copy()
         self.weight = weight.copy()
+        self.boost = np.ones(r)
 
     @property
     def leaves(self) -> np.ndarray:
@@ -69,7 +77,6 @@ class Hierarchy:
             return
         kids = subdivide(self.tri[idx]).reshape(-1, 3, 3)
         start = self.n
-        rows = start + np.arange(4 * k)
         rep = np.repeat(idx, 4)
         new = {
             "tri": kids,
@@ -82,15 +89,35 @@ class Hierarchy:
             "level": self.level[rep] + 1,
             "slot": np.tile(np.arange(4), k),
             "B": self.B[rep],
+            "Brange": np.zeros(4 * k),
+            # children start from their parent's estimate, as one pseudo-ray
+            "rays_cast": np.ones(4 * k),
+            "rays_inside": 1.0 - self.exposure[rep],
             "rho": self.rho[rep],
             "Be": self.Be[rep],
             "weight": self.weight[rep],
+            "boost": self.boost[rep],
         }
         for f in self._FIELDS:
             setattr(self, f, np.concatenate([getattr(self, f), new[f]]))
         self.first_child[idx] = start + 4 * np.arange(k)
         self.n = start + 4 * k
-        assert rows[-1] == self.n - 1
+
+    MIN_EXPOSURE = 0.05
+
+    @property
+    def exposure(self) -> np.ndarray:
+        """(n,) the fraction of each element not inside a closed object (the floor under a
+        box standing on it), estimated from its shadow rays; 1 before any were cast."""
+        e = 1.0 - np.divide(self.rays_inside, self.rays_cast, out=np.zeros(self.n),
+                            where=self.rays_cast > 0)
+        return np.maximum(e, self.MIN_EXPOSURE)
+
+    def record_exposure(self, rows: np.ndarray, inside: np.ndarray) -> None:
+        """Count shadow rays cast from element rows (one entry per ray) and which of them
+        started inside a closed object."""
+        self.rays_cast += np.bincount(rows, minlength=self.n)
+        self.rays_inside += np.bincount(rows, inside.astype(float), minlength=self.n)
 
     def levels(self) -> list[np.ndarray]:
         """Rows per level, level 0 first."""

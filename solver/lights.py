@@ -36,7 +36,7 @@ def shape_area(L: Lights) -> np.ndarray:
 
 def radiance(L: Lights) -> np.ndarray:
     """(m,3) area lights' emitted radiance L_e (zero for other kinds)."""
-    area = np.maximum(shape_area(L), 1e-300)
+    area = np.where(L.kind == AREA, np.maximum(shape_area(L), 1e-300), 1.0)
     div = np.where(L.normalize, np.pi * area, np.pi)
     return np.where((L.kind == AREA)[:, None], _scale(L) / div[:, None], 0.0)
 

@@ -4,12 +4,12 @@ A wavefront is two index arrays: receivers ``p`` and sources ``q`` (element rows
 receivers and analytic lights. One step evaluates the whole batch:
 
 1. facing test (:func:`form_factors.facing`) — pairs that cannot exchange light are dropped;
-2. the oracle, from unoccluded estimates: the variation of the point-to-disk form factor
-   over the receiver's corners and centre (how badly a constant link misrepresents the
-   receiver) and the source's size relative to its distance (how badly the disk estimate
-   misrepresents the source), each times the source's radiosity and the receiver's weight:
+2. the oracle, from exact unoccluded point-to-triangle form factors at the receiver's centre
+   and (inset) corners — the source clipped to each point's hemisphere for PARTIAL pairs,
+   the fix of §3.3 / Figure 3.6: their variation (how badly a constant link misrepresents
+   the receiver) and the source's size relative to its distance (how much the source's own
+   radiosity may vary), each times the source's radiosity and the receiver's weight:
    ``err = w_p B_q max(F_max - F_min, F_pq min(1, A_q / (pi r^2)))`` (BF refinement);
-   PARTIAL pairs use the ray-cast estimate instead of the centre-to-centre one;
 3. pairs under ``eps`` (or with both elements at the minimum area) get K jittered shadow rays;
    a partly visible pair whose shadow error ``w_p B_q F 2 min(v, 1 - v)`` is over ``eps`` is
    refined too (shadow edges), the others become links with the ray-cast form factor;
@@ -28,14 +28,15 @@ from typing import Callable
 import numpy as np
 
 from .errors import Cancelled
-from .form_factors import FULL, NONE, PARTIAL, facing, point_to_disk, point_to_triangle, sampled
+from .form_factors import (FULL, NONE, PARTIAL, facing, point_to_clipped_triangle,
+                           point_to_triangle)
 from .geometry import points_at, sample_bary, sample_bary_pairs
 from .hierarchy import Hierarchy
 from .lights import irradiance
 from .scene import Lights
 from .visibility import Occluders
 
-ORACLE_SAMPLES = 16   # ray-cast form factor for partially facing pairs (thesis uses 128)
+ORACLE_INSET = 0.9    # oracle points: the receiver's corners moved 10 % towards its centre
 CHUNK = 1 << 17       # pairs evaluated per array step
 NEAR_RATIO = 0.05     # a link is "near" when A_q > NEAR_RATIO pi r^2 ...
 NEAR_FACTOR = 4       # ... and gets this many times the shadow rays
@@ -106,19 +107,27 @@ class Refiner:
         if len(p) == 0:
             return p, q
         cp, cq, npn, nqn, aq = H.centre[p], H.centre[q], H.normal[p], H.normal[q], H.area[q]
-        Fc = point_to_disk(cp, npn, cq, nqn, aq)
+        # exact unoccluded form factors from the receiver's centre and (slightly inset)
+        # corners to the source; the disk estimate is far off for large, near sources
+        pts = np.concatenate([cp[:, None], cp[:, None] + ORACLE_INSET * (H.tri[p] - cp[:, None])], 1)
+        F4 = np.empty((len(p), 4))
         part = code == PARTIAL
-        if part.any():
-            k = int(part.sum())
-            bp, bq = sample_bary_pairs(k, ORACLE_SAMPLES, self.rng)
-            Fc[part] = sampled(points_at(H.tri[p[part]], bp), npn[part],
-                               points_at(H.tri[q[part]], bq), nqn[part], aq[part])
-        Fv = point_to_disk(H.tri[p], npn[:, None], cq[:, None], nqn[:, None], aq[:, None])
-        var = np.maximum(Fv.max(1), Fc) - np.minimum(Fv.min(1), Fc)
+        F4[~part] = point_to_triangle(pts[~part], npn[~part], H.tri[q[~part]])
+        F4[part] = point_to_clipped_triangle(pts[part], npn[part], H.tri[q[part]], nqn[part])
+        Fc = F4[:, 0]
+        var = F4.max(1) - F4.min(1)
         r2 = ((cq - cp) ** 2).sum(1)
         src_term = Fc * np.minimum(1.0, aq / (np.pi * np.maximum(r2, 1e-300)))
-        wb = H.weight[p] * H.B[q].max(1)
-        e_recv, e_src = wb * var, wb * src_term
+        w = H.weight[p] * H.boost[p]
+        wb = w * H.B[q].max(1)
+        # the source's own variation: its size for its distance, and the spread of its
+        # solved radiosity (known after the first solve)
+        e_recv = wb * var
+        # ... and a source partly inside a closed object (a floor element under a box's
+        # edge) radiates from an uncertain part of itself
+        e_exp = H.exposure[q]
+        e_src = (wb * src_term + w * Fc * H.Brange[q]
+                 + wb * Fc * 2.0 * np.minimum(e_exp, 1.0 - e_exp))
         min_p, min_q = H.area[p] <= self.min_area, H.area[q] <= self.min_area
         if self._over_budget():
             min_p = min_q = np.ones(len(p), bool)
@@ -156,9 +165,9 @@ class Refiner:
                           ) -> tuple[np.ndarray, np.ndarray]:
         """Form factors of pairs with and without visibility, (k,) each.
 
-        K jittered point pairs per link, one shadow ray each. FULL-facing pairs average the
-        exact point-to-triangle form factor over the receiver points; PARTIAL pairs use the
-        ray-cast estimate of §3.3 (each sample a disk of A_q / K). Near pairs (the source
+        K jittered point pairs per link, one shadow ray each. The exact point-to-triangle
+        form factor (the source clipped to the point's hemisphere for PARTIAL pairs) is
+        averaged over the receiver points, each times its ray's visibility. Near pairs (the source
         large for its distance, e.g. elements touching at a room's corner) get NEAR_FACTOR
         times the samples, since the receiver integrand varies most there."""
         H = self.H
@@ -174,24 +183,22 @@ class Refiner:
             pi_, qi = p[i], q[i]
             bp, bq = sample_bary_pairs(len(i), K, self.rng)
             x, y = points_at(H.tri[pi_], bp), points_at(H.tri[qi], bq)
-            f = point_to_disk(x, H.normal[pi_][:, None], y, H.normal[qi][:, None],
-                              (H.area[qi] / K)[:, None])
+            f = np.zeros(x.shape[:2])
             full = code[i] == FULL
-            if full.any():
-                f[full] = point_to_triangle(x[full], H.normal[pi_[full]], H.tri[qi[full]]) / K
-            vis = np.zeros_like(f)
-            m = f > 0
-            rows = np.nonzero(m)[0]
-            vis[m] = self.occ.segments_visible(x[m], y[m], H.normal[pi_][rows],
-                                               H.normal[qi][rows])
-            F[i], Fu[i] = (f * vis).sum(1), f.sum(1)
+            f[full] = point_to_triangle(x[full], H.normal[pi_[full]], H.tri[qi[full]]) / K
+            f[~full] = point_to_clipped_triangle(x[~full], H.normal[pi_[~full]],
+                                                 H.tri[qi[~full]], H.normal[qi[~full]]) / K
+            vis, front = sample_visibility(H, self.occ, qi, x, H.normal[pi_], y, f > 0)
+            F[i], Fu[i] = (f * vis).sum(1) * K / front, f.sum(1)
         return F, Fu
 
     def rerefine(self, eps: float) -> tuple[np.ndarray, np.ndarray]:
         """Multigridding (§3.6): links whose error under the current B exceeds eps are
         removed and returned as candidate pairs for :meth:`refine_pairs`."""
         H, L = self.H, self.links
-        err = H.weight[L.recv] * H.B[L.src].max(1) * L.kernel
+        e_exp = H.exposure[L.src]
+        err = H.weight[L.recv] * H.boost[L.recv] * (H.B[L.src].max(1) * (L.kernel + 2.0 * L.F * np.minimum(
+            e_exp, 1.0 - e_exp)) + L.F * H.Brange[L.src])
         floor = (H.area[L.recv] <= self.min_area) & (H.area[L.src] <= self.min_area)
         redo = (err > eps) & ~floor
         p, q = L.recv[redo], L.src[redo]
@@ -221,7 +228,7 @@ class Refiner:
             Ev = (E * vis[:, None]).reshape(k, K, 3)
             mean = Ev.mean(1)
             lum = Ev.max(2)
-            err = H.weight[p] * (lum.max(1) - lum.min(1))
+            err = H.weight[p] * H.boost[p] * (lum.max(1) - lum.min(1))
             floor = (H.area[p] <= self.min_area) | self._over_budget()
             ok = (err <= self.eps) | floor
             Hd_parts.append((p[ok], mean[ok]))
@@ -233,6 +240,33 @@ class Refiner:
         for rows, val in Hd_parts:
             np.add.at(Hd, rows, val)
         return Hd
+
+
+def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray,
+                      nx: np.ndarray, y: np.ndarray, traced: np.ndarray, record: bool = True
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Shadow rays for K point pairs per row, as links and the final gather use them.
+
+    q (k,) source rows; x, y (k,K,3) receiver and source points; nx (k,3) receiver normals;
+    traced (k,K) which samples to trace (the others count as not visible).
+    Returns (vis (k,K) in {0, 1}, front (k,) how many source points lie in front of the
+    receiver point's plane). The visibility of a pair is ``sum(vis) / front``: source points
+    behind the receiver's plane (clipped away by the form factor) do not dilute it, and a
+    source point enclosed by a closed object (found by its ray leaving through a back face)
+    counts as blocked while its element's exposed fraction is recorded, so that the
+    element's radiosity is spread over its exposed part only (see Hierarchy.exposure)."""
+    vis = np.zeros(x.shape[:2])
+    rows = np.nonzero(traced)[0]
+    # only a recording caller needs to tell enclosed points (NaN) from blocked ones (0)
+    v = occ.segments_visible(x[traced], y[traced], nx[rows], H.normal[q][rows],
+                             enclosed_b=record)
+    enclosed = np.isnan(v)
+    vis[traced] = np.where(enclosed, 0.0, v)
+    if record:  # the final gather reads the exposure the solve used, it does not change it
+        H.record_exposure(q[rows], enclosed)
+    in_front = np.einsum("kjx,kx->kj", y - x, nx) > 0
+    vis[~in_front] = 0.0
+    return vis, np.maximum(in_front.sum(1), 1)
 
 
 class Cancellation:

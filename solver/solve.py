@@ -15,8 +15,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .errors import SolverError
-from .evaluate import Field
-from .geometry import barycentric, normals_areas
+from .final_gather import FinalGather
+from .geometry import barycentric, normals_areas, point_keys
 from .gather import solve_system
 from .hierarchy import Hierarchy
 from .lights import area_emitters, power
@@ -27,6 +27,8 @@ from .surfaces import _row_ids, prepare
 from .visibility import Occluders
 
 PLANE_TOL = 1e-9  # of the scene's extent
+DIM_FLOOR = 0.2       # receivers darker than this fraction of B_ref refine as if this bright
+LAZY_LINK_PASSES = 6  # extra passes that only link newly bright sources
 
 
 @dataclass
@@ -54,7 +56,9 @@ class Solution:
     """A solved scene: evaluate it on the input triangles."""
 
     scene: SolverScene
-    field_: Field
+    hierarchy: Hierarchy
+    Ht: np.ndarray          # (n,3) total irradiance per element (valid on leaves)
+    gather: FinalGather
     corner_root: np.ndarray
     corner_bary: np.ndarray
     degenerate: np.ndarray
@@ -77,17 +81,36 @@ class Solution:
         ok = ~self.degenerate
         out = np.zeros((n, 3, 3))
         root = self.corner_root[ok].ravel()
-        H = self.field_.irradiance(root, self.corner_bary[ok].reshape(-1, 3))
+        H = self.irradiance(root, self.corner_bary[ok].reshape(-1, 3))
         out[ok] = self._convert(root, H, output).reshape(-1, 3, 3)
         return out
+
+    def irradiance(self, root: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """Irradiance H (k,3) at (root, barycentric) points by the final gather, computed
+        once per distinct point of a region (corners shared by several triangles)."""
+        t0 = time.perf_counter()
+        rays0 = self.gather.occ.rays
+        x = np.einsum("kc,kcx->kx", bary, self.hierarchy.tri[root])
+        keys = point_keys(self.root_region[root], x)
+        _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+        # evaluate in input order (not the keys' byte order), so that the sampling does not
+        # depend on the coordinates' bit patterns: the same bake at every scene scale
+        order = np.argsort(first)
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        H = self.gather.irradiance(root[first[order]], bary[first[order]])[rank[inv]]
+        phases, counts = self.report["phases"], self.report["counts"]
+        phases["evaluate"] = phases.get("evaluate", 0.0) + time.perf_counter() - t0
+        counts["evaluated_points"] = counts.get("evaluated_points", 0) + len(first)
+        counts["rays"] += self.gather.occ.rays - rays0
+        return H
 
     def flux(self, triangles: np.ndarray | None = None) -> dict:
         """Power (W, per channel) on the roots of the given input triangles (a bool mask;
         all when None), integrated exactly over the leaves: 'incident' = integral of H dA,
         'absorbed' = integral of (1 - rho) H dA, 'reflected' = integral of rho H dA,
         'emitted' = integral of pi L_e dA."""
-        fld = self.field_
-        H = fld.H
+        H = self.hierarchy
         leaves = H.leaves
         root_sel = np.ones(len(self.root_rho), bool)
         if triangles is not None:
@@ -96,7 +119,7 @@ class Solution:
             root_sel = np.isin(self.root_region, regions)
         leaves = leaves[root_sel[H.root[leaves]]]
         a = H.area[leaves][:, None]
-        Ht = fld.Ht[leaves]
+        Ht = self.Ht[leaves]
         rho = self.root_rho[H.root[leaves]]
         return {"incident": (Ht * a).sum(0), "absorbed": ((1 - rho) * Ht * a).sum(0),
                 "reflected": (rho * Ht * a).sum(0),
@@ -115,7 +138,7 @@ class Solution:
         pts = np.einsum("kc,kcx->kx", b, self.scene.triangles[t])
         # candidate roots: those holding the triangle's corners; choose the best-containing
         cand = self.corner_root[t]  # (k, 3)
-        H = self.field_.H
+        H = self.hierarchy
         best_b = np.full((len(t), 3), np.nan)
         best_r = cand[:, 0].copy()
         best_s = np.full(len(t), -np.inf)
@@ -132,7 +155,7 @@ class Solution:
             best_r[miss], best_b[miss] = _locate_any(pts[miss], H.tri, cands)
         best_b = np.clip(best_b, 0, 1)
         best_b /= best_b.sum(1, keepdims=True)
-        out[ok] = self._convert(best_r, self.field_.irradiance(best_r, best_b), output)
+        out[ok] = self._convert(best_r, self.irradiance(best_r, best_b), output)
         return out
 
 
@@ -149,6 +172,17 @@ def _locate_any(pts, root_tri, candidates):
         k = int(b.min(1).argmax())
         rr[i], bb[i] = cand[k], b[k]
     return rr, bb
+
+
+def _mean_irradiance(H: Hierarchy, Ht: np.ndarray) -> np.ndarray:
+    """(n,) each element's mean total irradiance (brightest channel) over its leaves."""
+    E = np.where(H.first_child < 0, Ht.max(1), 0.0)
+    for lev in H.levels()[::-1]:
+        par = lev[H.first_child[lev] >= 0]
+        if len(par):
+            kids = H.children(par)
+            E[par] = (E[kids] * H.area[kids]).sum(1) / H.area[par]
+    return E
 
 
 def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=None,
@@ -231,12 +265,22 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
                                     settings.max_iterations, tick)
     total_iters = iters
     clock.lap("solve")
-    for mg in range(settings.multigrid_passes):
-        tick("link", (mg + 1) / (settings.multigrid_passes + 1), f"re-refining, pass {mg + 1}")
-        p, q = ref.rerefine(eps)
-        # lazy linking: roots that have become bright sources since
-        bright = (H.B[:nr].max(1) * 1.0 > settings.link_eps * b_ref) & ~linked_src
-        new_src = np.flatnonzero(bright)
+    # Multigrid passes re-refine the links against the solved B (§3.6); lazy linking (§3.4)
+    # goes on until no root has newly become a bright source — a ceiling lit only by
+    # bounced light is dark after pass 0 and becomes bright one bounce later.
+    n_passes = settings.multigrid_passes + LAZY_LINK_PASSES
+    for it in range(n_passes):
+        # relative accuracy where it is dark: a dim receiver's errors weigh up to
+        # 1 / DIM_FLOOR times more (the eye, and a per-vertex comparison, see ratios)
+        H.boost = 1.0 / np.clip(_mean_irradiance(H, Ht) / b_ref, DIM_FLOOR, 1.0)
+        tick("link", (it + 1) / (n_passes + 1), f"re-refining, pass {it + 1}")
+        if it < settings.multigrid_passes:
+            p, q = ref.rerefine(eps)
+        else:
+            p = q = np.zeros(0, np.int64)
+        new_src = np.flatnonzero((H.B[:nr].max(1) > settings.link_eps * b_ref) & ~linked_src)
+        if len(p) == 0 and len(new_src) == 0:
+            break
         linked_src[new_src] = True
         p = np.concatenate([p, np.repeat(recv_roots, len(new_src))])
         q = np.concatenate([q, np.tile(new_src, len(recv_roots))])
@@ -248,9 +292,6 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
         total_iters += iters
         clock.lap("solve")
 
-    tick("evaluate", 0.0, "building the smooth field")
-    fld = Field(H, Ht, root_region)
-    clock.lap("evaluate")
     report.counts.update(input_triangles=n_in, degenerate_triangles=int(roots.degenerate.sum()),
                          roots=nr, regions=int(roots.n_regions), elements=int(H.n),
                          leaves=int((H.first_child < 0).sum()), links=len(ref.links),
@@ -259,7 +300,9 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
     if ref.capped:
         report.notes.append("refinement capped by the memory budget")
     report.counts["refinement_capped"] = bool(ref.capped)
-    return Solution(scene=scene, field_=fld, corner_root=roots.corner_root,
+    gather = FinalGather(H, ref.links, L, occ, settings.shadow_rays, settings.light_samples,
+                         settings.seed, tick)
+    return Solution(scene=scene, hierarchy=H, Ht=Ht, gather=gather, corner_root=roots.corner_root,
                     corner_bary=roots.corner_bary, degenerate=roots.degenerate,
                     root_rho=root_rho, root_Le=root_Le,
                     root_region=root_region, report=report.as_dict())

@@ -27,7 +27,8 @@ import cycles_reference as cref  # noqa: E402
 from scenes.cornell import cornell_box, grid_quad  # noqa: E402
 from scenes.description import MeshObject, SceneDescription  # noqa: E402
 
-CYCLES_SAMPLES = 64      # the test compares means over ~600 vertices: noise << 1 %
+CYCLES_SAMPLES = 1024    # a vertex bake of these scenes takes well under a second; at 64
+                         # samples the bounce light's noise moved a wall's mean by 1-2 %
 RECEIVERS = ("floor", "wall")
 
 
@@ -102,15 +103,7 @@ def _radiosity_bake(objs, names, quality="MEDIUM"):
     return {n: per_vertex(objs[n].data, props.attribute_name) for n in names}
 
 
-# Known shortfalls of the solver (issue 2 stays open until they pass); strict, so a fix
-# that makes one pass turns the suite red until the marker is removed.
-_SHORT = pytest.mark.xfail(strict=True, reason="solver off Cycles by 3-7 % on the back wall "
-                                              "(issue 2: spot, disk light, emissive bounce)")
-_KINDS = [pytest.param(k, marks=_SHORT) if k in ("spot_blend", "area_disk", "emissive_mesh")
-          else k for k in [*LIGHTS, "emissive_mesh"]]
-
-
-@pytest.mark.parametrize("kind", _KINDS)
+@pytest.mark.parametrize("kind", [*LIGHTS, "emissive_mesh"])
 def test_light_type_matches_cycles(addon, solver, kind):
     desc = light_scene(kind)
     objs = cref.new_scene(desc)
@@ -127,8 +120,6 @@ CORNELL_REF = REPO / "benchmarks" / "data" / "cornell_cycles.npz"
 
 
 @pytest.mark.skipif(not CORNELL_REF.exists(), reason="no cached Cycles reference yet")
-@pytest.mark.xfail(strict=True, reason="MEDIUM is 1-6 % off per wall and 15 % per vertex "
-                                       "(issue 2's accuracy target not met yet)")
 def test_cornell_box_matches_cycles_reference(addon, solver):
     ref = np.load(CORNELL_REF, allow_pickle=False)
     desc = cornell_box(int(ref["grid"]))

@@ -57,3 +57,31 @@ def test_reciprocity_of_the_link_form_factors():
     area_a, area_b = 1.0, 1.0
     assert area_a * Fab == pytest.approx(area_b * Fba, rel=0.01)
     assert Fab > 0.01
+
+
+def test_clipped_point_to_triangle_against_brute_force():
+    """A source straddling the receiver point's plane (thesis Figure 3.7): the exact clipped
+    form factor matches a fine midpoint quadrature of the visible half."""
+    from solver.form_factors import point_to_clipped_triangle
+    from solver.geometry import subdivide
+
+    x = np.array([[[0.0, 0.0, 0.0], [0.3, -0.2, 0.0]]])
+    nx = np.array([[0.0, 0.0, 1.0]])
+    tri = np.array([[[0.5, -1.0, -0.8], [0.5, 1.0, -0.8], [0.5, 0.0, 1.2]]])  # plane x = 0.5
+    nq = np.array([[-1.0, 0.0, 0.0]])
+    if np.cross(tri[0, 1] - tri[0, 0], tri[0, 2] - tri[0, 0]) @ nq[0] < 0:
+        tri = tri[:, [0, 2, 1]]
+    got = point_to_clipped_triangle(x, nx, tri, nq)[0]
+    t = tri
+    for _ in range(8):
+        t = subdivide(t).reshape(-1, 3, 3)
+    c = t.mean(1)
+    a = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    for j, p in enumerate(x[0]):
+        d = c - p
+        r2 = (d * d).sum(1)
+        cos1 = np.maximum(d[:, 2], 0) / np.sqrt(r2)
+        cos2 = np.maximum(-(d @ nq[0]), 0) / np.sqrt(r2)
+        assert got[j] == pytest.approx((a * cos1 * cos2 / (np.pi * r2)).sum(), rel=2e-3)
+    # a point behind the source's plane receives nothing
+    assert point_to_clipped_triangle(np.array([[[0.8, 0, 0.1]]]), nx, tri, nq)[0, 0] == 0.0

@@ -26,45 +26,52 @@ def test_cube_faces_point_inwards():
     assert (towards_centre > 0).all()
 
 
-@pytest.mark.xfail(strict=True, reason="issue 2: per-element sums of link form factors vary "
-                                       "by up to 7 % at the cube's corners (sampling noise)")
+@pytest.mark.xfail(strict=True, reason="issue 2: links accepted at a parent element misstate "
+                                       "its children's form factors by up to 4 % at the "
+                                       "cube's corners (the oracle's tolerance adds up)")
 def test_furnace_closed_cube():
     T, obj = _cube()
     Le, rho = 1.0 / np.pi, 0.5
     sc = SolverScene.build(T, rho=rho, emission=Le, emission_two_sided=False, object_id=obj)
     sol = solve(sc, SolverSettings.preset("MEDIUM", residual_tolerance=1e-7, max_iterations=400))
-    B = sol.field_.H.B[sol.field_.H.leaves]  # radiosity of every element
+    B = sol.hierarchy.B[sol.hierarchy.leaves]  # radiosity of every element
     np.testing.assert_allclose(B, np.pi * Le / (1 - rho), rtol=0.005)
     L = sol.corner_values("RADIANCE")
     np.testing.assert_allclose(L, Le / (1 - rho), rtol=0.005)
 
 
-def _escaped(sol, occ, rays=256, seed=1):
-    """Power leaving every leaf that escapes the scene, by cosine-weighted rays (MC)."""
-    H = sol.field_.H
+def _escaped(sol, occ, rays=1 << 21, seed=1):
+    """Power (per channel) leaving the leaves that escapes the scene, by Monte Carlo: rays
+    start on leaves chosen in proportion to their power B A (so the few leaves of a lamp
+    get their share), uniformly on the leaf, cosine-distributed about its normal."""
+    H = sol.hierarchy
     leaves = H.leaves
     rng = np.random.default_rng(seed)
-    k = len(leaves)
-    # points uniformly on each leaf, cosine-distributed directions about its normal
-    uv = rng.random((k, rays, 2))
-    f = uv.sum(-1) > 1
-    uv[f] = 1 - uv[f]
-    t = H.tri[leaves]
-    x = t[:, None, 0] + uv[..., :1] * (t[:, None, 1] - t[:, None, 0]) + uv[..., 1:] * (t[:, None, 2] - t[:, None, 0])
-    n = H.normal[leaves]
-    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-    a = np.cross(helper, n)
-    a /= np.linalg.norm(a, axis=1, keepdims=True)
-    b = np.cross(n, a)
-    r = np.sqrt(rng.random((k, rays)))
-    phi = 2 * np.pi * rng.random((k, rays))
-    z = np.sqrt(1 - r * r)
-    d = (r * np.cos(phi))[..., None] * a[:, None] + (r * np.sin(phi))[..., None] * b[:, None] + z[..., None] * n[:, None]
-    esc = occ.rays_visible(x.reshape(-1, 3), d.reshape(-1, 3), np.repeat(n, rays, 0)).reshape(k, rays).mean(1)
-    return ((H.B[leaves] * H.area[leaves][:, None]) * esc[:, None]).sum(0)
+    power = H.B[leaves] * H.area[leaves][:, None]           # (k, 3)
+    out = np.zeros(3)
+    for c in range(3):
+        if power[:, c].sum() <= 0:
+            continue
+        pick = rng.choice(len(leaves), size=rays, p=power[:, c] / power[:, c].sum())
+        e = leaves[pick]
+        uv = rng.random((rays, 2))
+        f = uv.sum(1) > 1
+        uv[f] = 1 - uv[f]
+        t = H.tri[e]
+        x = t[:, 0] + uv[:, :1] * (t[:, 1] - t[:, 0]) + uv[:, 1:] * (t[:, 2] - t[:, 0])
+        n = H.normal[e]
+        helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+        a = np.cross(helper, n)
+        a /= np.linalg.norm(a, axis=1, keepdims=True)
+        b = np.cross(n, a)
+        r = np.sqrt(rng.random(rays))
+        phi = 2 * np.pi * rng.random(rays)
+        d = (r * np.cos(phi))[:, None] * a + (r * np.sin(phi))[:, None] * b + \
+            np.sqrt(1 - r * r)[:, None] * n
+        out[c] = power[:, c].sum() * occ.rays_visible(x, d, n).mean()
+    return out
 
 
-@pytest.mark.xfail(strict=True, reason="issue 2: 1.2 % off, just over the 1 % bound")
 def test_energy_balance_open_scene():
     floor = grid(4, (-1, -1, 0), (2, 0, 0), (0, 2, 0))
     wall = grid(4, (-1, 1, 0), (2, 0, 0), (0, 0, 1.5))          # y = 1, facing -y
@@ -73,10 +80,12 @@ def test_energy_balance_open_scene():
     nf, nw = len(floor), len(wall)
     rho = np.r_[np.full(nf, 0.6), np.full(nw, 0.4), np.zeros(len(lamp))][:, None] * np.ones(3)
     Le = np.r_[np.zeros(nf + nw), np.full(len(lamp), 5.0)][:, None] * np.ones(3)
-    # the lamp does not block: light reaching a back face would be lost to both sides of
-    # the balance (receivers are one-sided), so the scene has no reachable back faces
+    # the lamp neither blocks nor receives (light through it escapes): light reaching a
+    # back face would be lost to both sides of the balance (receivers are one-sided), so
+    # the scene has no reachable back faces
     occluder = np.r_[np.ones(nf + nw), np.zeros(len(lamp))].astype(bool)
     sc = SolverScene.build(T, rho=rho, emission=Le, emission_two_sided=False, occluder=occluder,
+                           baked=occluder,
                            object_id=np.r_[np.zeros(nf), np.ones(nw), np.full(len(lamp), 2)])
     sol = solve(sc, SolverSettings.preset("MEDIUM", residual_tolerance=1e-7))
     flux = sol.flux()
@@ -102,7 +111,6 @@ def _interior(p, margin=0.1):
     return (np.abs(p[:, 0]) < 1 - margin) & (np.abs(p[:, 1]) < 1 - margin)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 2: up to 2.6 % off at MEDIUM (1 % needs HIGH)")
 @pytest.mark.parametrize("radius", [0.0, 0.2])
 def test_point_light(radius):
     P, h = 100.0, 1.0
@@ -114,7 +122,6 @@ def test_point_light(radius):
     np.testing.assert_allclose(v[ok], (E / np.pi)[ok, None] * [1.0, 0.5, 0.25], rtol=0.01)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="issue 2: analytic-light accuracy at MEDIUM not within 1 % yet")
 def test_spot_light_with_blend():
     P, h, size, blend = 200.0, 1.0, np.radians(70), 0.4
     p, v = _bake_plane(dict(kind="SPOT", position=(0, 0, h), direction=(0, 0, -1), energy=P,
@@ -129,7 +136,6 @@ def test_spot_light_with_blend():
     np.testing.assert_allclose(v[ok, 0], E[ok] / np.pi, rtol=0.01, atol=1e-3 * E.max() / np.pi)
 
 
-@pytest.mark.xfail(strict=False, reason="issue 2: not yet verified after a test fix at the end of the session")
 def test_sun_light_and_its_shadow():
     S = 3.0
     d = np.array([0.3, 0.0, -1.0])
@@ -153,7 +159,6 @@ def test_sun_light_and_its_shadow():
     assert np.abs(v[inside]).max() < 0.01 * E / np.pi
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="issue 2: analytic-light accuracy at MEDIUM not within 1 % yet")
 def test_area_light_on_a_plane():
     P, h, size = 50.0, 0.8, 0.6
     p, v = _bake_plane(dict(kind="AREA", shape="SQUARE", size=size, energy=P,
@@ -164,7 +169,6 @@ def test_area_light_on_a_plane():
     np.testing.assert_allclose(v[ok, 0], (L * F)[ok], rtol=0.01)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="issue 2: analytic-light accuracy at MEDIUM not within 1 % yet")
 def test_rectangle_light_normalize_off_and_exposure():
     P, h = 5.0, 1.0
     light = dict(kind="AREA", shape="RECTANGLE", size=0.8, size_y=0.4, energy=P, exposure=1.0,

@@ -1,0 +1,124 @@
+"""Final gather: the solved radiosity evaluated exactly at output points.
+
+A point on a leaf receives light through the links of its leaf and of every ancestor (the
+hierarchy's form factor matrix, §3.2). Instead of the leaf's average, the final gather
+re-evaluates those links *at the point*: the exact point-to-triangle form factor (the source
+clipped to the point's hemisphere), times the visibility of shadow rays from the point, times
+the source's solved radiosity — plus the analytic lights evaluated at the point. The result
+is a function of position only, so vertex colours and texels have no seams at element
+boundaries and shadow edges are as sharp as the output points are dense. A point on a crease
+takes the limit from inside its own surface (as Cycles' vertex bake does).
+
+Layout: the links are kept sorted by receiver (CSR: ``start``, ``count`` per element); a batch
+of ``k`` points expands to ``(point, link)`` pairs through the points' ancestor paths.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .form_factors import point_to_clipped_triangle
+from .geometry import child_bary, points_at, sample_bary
+from .hierarchy import Hierarchy
+from .lights import irradiance
+from .refine import Links, sample_visibility
+from .scene import AREA, Lights
+from .visibility import Occluders
+
+BATCH_PAIRS = 1 << 18   # (point, link) pairs per array step
+EMITTER_RAYS = 4        # times the shadow rays, for links whose source emits
+INSET = 1e-4            # of the way from an output point to its leaf's centre
+
+
+class FinalGather:
+    def __init__(self, H: Hierarchy, links: Links, lights: Lights, occ: Occluders,
+                 rays: int, light_samples: int, seed: int, tick=None):
+        self.H, self.lights, self.occ, self.tick = H, lights, occ, tick
+        self.rays, self.light_samples, self.seed = rays, light_samples, seed
+        order = np.argsort(links.recv, kind="stable")
+        self.src = links.src[order]
+        self.count = np.bincount(links.recv, minlength=H.n)
+        self.start = np.r_[0, np.cumsum(self.count)[:-1]]
+        self.analytic = np.flatnonzero(lights.kind != AREA)
+
+    def leaf_of(self, root: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        H = self.H
+        e = root.astype(np.int64).copy()
+        b = bary.astype(float).copy()
+        active = np.flatnonzero(H.first_child[e] >= 0)
+        while len(active):
+            slot, nb = child_bary(b[active])
+            e[active] = H.first_child[e[active]] + slot
+            b[active] = nb
+            active = active[H.first_child[e[active]] >= 0]
+        return e
+
+    def irradiance(self, root: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """Irradiance H (k,3) at points (root rows (k,), barycentrics (k,3))."""
+        H = self.H
+        k = len(root)
+        rng = np.random.default_rng(self.seed + 7919)
+        n = H.normal[root]
+        out = np.zeros((k, 3))
+        # ancestor paths: (point, element) pairs, leaf first
+        e = self.leaf_of(root, bary)
+        # points are moved a hair (INSET of the way) towards their leaf's centre: a point on a
+        # crease takes the limit from inside its surface, as Cycles' vertex bake does, rather
+        # than seeing the adjoining wall edge-on
+        x = np.einsum("kc,kcx->kx", bary, H.tri[root])
+        x += INSET * (H.centre[e] - x)
+        pt_idx, el_idx = [], []
+        cur, who = e, np.arange(k)
+        while len(cur):
+            pt_idx.append(who)
+            el_idx.append(cur)
+            up = H.parent[cur]
+            keep = up >= 0
+            cur, who = up[keep], who[keep]
+        pt_idx, el_idx = np.concatenate(pt_idx), np.concatenate(el_idx)
+        c = self.count[el_idx]
+        m = c > 0
+        pt_idx, el_idx, c = pt_idx[m], el_idx[m], c[m]
+        # expand each (point, element) to the element's links
+        total = int(c.sum())
+        pair_pt = np.repeat(pt_idx, c)
+        offs = np.arange(total) - np.repeat(np.cumsum(c) - c, c)
+        pair_link = np.repeat(self.start[el_idx], c) + offs
+        K = self.rays
+        for s in range(0, total, BATCH_PAIRS):
+            if self.tick is not None:  # progress, and the caller's cancel check
+                self.tick("evaluate", s / max(total, 1), "final gather")
+            pp, q = pair_pt[s:s + BATCH_PAIRS], self.src[pair_link[s:s + BATCH_PAIRS]]
+            f = point_to_clipped_triangle(x[pp][:, None, :], n[pp], H.tri[q], H.normal[q])[:, 0]
+            vis = np.zeros(len(pp))
+            emitter = H.Be[q].max(1) > 0
+            # direct light gets more rays: its penumbrae are what a viewer sees first
+            for sel, rays in ((emitter, K * EMITTER_RAYS), (~emitter, K)):
+                lit = np.flatnonzero((f > 0) & sel)
+                if len(lit) == 0:
+                    continue
+                y = points_at(H.tri[q[lit]], sample_bary(len(lit), rays, rng))
+                xa = np.repeat(x[pp[lit]][:, None], rays, 1)
+                v, front = sample_visibility(H, self.occ, q[lit], xa, n[pp[lit]], y,
+                                             np.ones(y.shape[:2], bool), record=False)
+                vis[lit] = v.sum(1) / front
+            contrib = (f * vis)[:, None] * H.B[q] / H.exposure[q][:, None]
+            for ch in range(3):
+                out[:, ch] += np.bincount(pp, contrib[:, ch], minlength=k)
+        if len(self.analytic):
+            out += self.direct(x, n, rng)
+        return out
+
+    def direct(self, x: np.ndarray, n: np.ndarray, rng) -> np.ndarray:
+        """Irradiance (k,3) from the analytic lights at points x with normals n."""
+        k, S, A = len(x), self.light_samples, self.analytic
+        li = np.tile(np.repeat(A, S), k)
+        xa = np.repeat(x, S * len(A), 0)
+        na = np.repeat(n, S * len(A), 0)
+        E, target, is_dir = irradiance(self.lights, li, xa, na, rng)
+        vis = np.zeros(len(xa))
+        lit = E.max(1) > 0
+        seg = lit & ~is_dir
+        vis[seg] = self.occ.segments_visible(xa[seg], target[seg], na[seg])
+        ray = lit & is_dir
+        vis[ray] = self.occ.rays_visible(xa[ray], target[ray], na[ray])
+        return (E * vis[:, None]).reshape(k, S * len(A), 3).sum(1) / S

@@ -1,0 +1,125 @@
+"""Surface preparation, scale invariance, the §3.3 fallback, progress, cancel, report."""
+import numpy as np
+import pytest
+
+from solver import Cancelled, Lights, SolverError, SolverScene, SolverSettings, solve
+from solver.geometry import normals_areas
+from solver.surfaces import prepare
+
+from solver_scenes import grid
+
+
+def test_a_32x32_wall_becomes_a_handful_of_roots_with_an_exact_corner_map():
+    T = grid(32, (-1, 0, 0), (2, 0, 0), (0, 0, 2))
+    roots = prepare(T, np.zeros(len(T), np.int64))
+    assert len(roots.tri) <= 8
+    _, area = normals_areas(roots.tri)
+    assert area.sum() == pytest.approx(4.0, rel=1e-12)
+    back = np.einsum("nkc,nkcx->nkx", roots.corner_bary, roots.tri[roots.corner_root])
+    np.testing.assert_allclose(back, T, atol=1e-12)
+    # well shaped: no root angle below 20 degrees
+    e = [roots.tri[:, (i + 1) % 3] - roots.tri[:, i] for i in range(3)]
+    for i in range(3):
+        a, b = e[i], -e[i - 1]
+        cos = (a * b).sum(1) / np.linalg.norm(a, axis=1) / np.linalg.norm(b, axis=1)
+        assert np.degrees(np.arccos(cos)).min() > 20
+
+
+def test_different_materials_and_bends_are_not_merged():
+    floor = grid(4, (0, 0, 0), (1, 0, 0), (0, 1, 0))
+    wall = grid(4, (0, 1, 0), (1, 0, 0), (0, 0, 1))
+    T = np.concatenate([floor, floor + [1, 0, 0], wall])
+    group = np.r_[np.zeros(len(floor)), np.ones(len(floor)), np.zeros(len(wall))].astype(int)
+    roots = prepare(T, group)
+    assert roots.n_regions == 3
+
+
+def _shadow_scene(s: float):
+    floor = grid(16, (-1, -1, 0), (2, 0, 0), (0, 2, 0)) * s
+    blocker = grid(1, (-0.3, -0.3, 0.4), (0, 0.6, 0), (0.6, 0, 0)) * s
+    T = np.concatenate([floor, blocker])
+    baked = np.r_[np.ones(len(floor)), np.zeros(len(blocker))].astype(bool)
+    lights = Lights.from_list([dict(kind="POINT", position=(0.1 * s, 0.05 * s, 1.0 * s),
+                                    energy=100.0 * s * s, radius=0.05 * s)])
+    return SolverScene.build(T, rho=0.5, baked=baked, lights=lights,
+                             object_id=np.r_[np.zeros(len(floor)), np.ones(len(blocker))])
+
+
+def test_a_shadow_is_the_same_at_a_millimetre_and_ten_kilometres():
+    ref = solve(_shadow_scene(1.0), SolverSettings.preset("DRAFT")).corner_values()
+    centre = ref[..., 0].reshape(-1)[np.argmin((_shadow_scene(1.0).triangles.reshape(-1, 3)[:, :2] ** 2).sum(1))]
+    assert centre < 0.2 * ref.max()  # the blocker really casts a shadow on the floor
+    for s in (0.001, 10000.0):
+        v = solve(_shadow_scene(s), SolverSettings.preset("DRAFT")).corner_values()
+        # a float32 rounding may flip a shadow ray or two: 0.1 % of the peak at most
+        np.testing.assert_allclose(v, ref, rtol=0, atol=1e-3 * ref.max())
+
+
+def test_ray_cast_fallback_figure_3_6():
+    """A small light close to a wall, straddling the plane of the wall's big roots: the
+    light reaches the wall below its plane and the wall is refined there."""
+    wall = grid(1, (-1.5, 0, 0), (3, 0, 0), (0, 0, 3))[:, [0, 2, 1]]   # y = 0, facing +y
+    lamp = grid(1, (-0.15, 0.05, 1.5), (0, 0.3, 0), (0.3, 0, 0))        # z = 1.5, facing down
+    T = np.concatenate([wall, lamp])
+    assert (np.cross(wall[:, 1] - wall[:, 0], wall[:, 2] - wall[:, 0])[:, 1] > 0).all()
+    sc = SolverScene.build(T, rho=0.0, emission=np.r_[np.zeros(2), np.full(2, 10.0)][:, None] * np.ones(3),
+                           emission_two_sided=False, baked=[1, 1, 0, 0], object_id=[0, 0, 1, 1])
+    sol = solve(sc, SolverSettings.preset("MEDIUM"))
+    H = sol.hierarchy
+    wall_leaves = H.leaves[(H.root[H.leaves] < len(H.root_rho)) & (np.abs(H.normal[H.leaves, 1] - 1) < 1e-9)]
+    below = wall_leaves[(H.centre[wall_leaves, 2] < 1.5) & (np.abs(H.centre[wall_leaves, 0]) < 0.5)]
+    above = wall_leaves[(H.centre[wall_leaves, 2] > 1.6)]
+    assert H.level[below].max() >= 3          # refined where the light arrives
+    assert sol.Ht[below, 0].max() > 1.0       # and lit there
+    assert np.abs(sol.Ht[above]).max() == 0.0  # nothing reaches the wall above the light
+    # the value under the lamp matches a fine quadrature of the lamp
+    from solver.form_factors import point_to_clipped_triangle
+    x = np.array([[[0.0, 0.0, 1.3]]])
+    F = sum(point_to_clipped_triangle(x, np.array([[0, 1.0, 0]]), t[None], np.array([[0, 0, -1.0]]))[0, 0] for t in lamp)
+    v = sol.evaluate(*_locate(wall, np.array([0.0, 0.0, 1.3])))[0, 0]
+    assert v == pytest.approx(10.0 * F, rel=0.01)
+
+
+def _locate(tris, p):
+    """(tri_index, bary) of point p in the first of tris containing it."""
+    for i, t in enumerate(tris):
+        m = np.c_[t[1] - t[0], t[2] - t[0]]
+        uv, *_ = np.linalg.lstsq(m, p - t[0], rcond=None)
+        if uv.min() >= -1e-12 and uv.sum() <= 1 + 1e-12:
+            return np.array([i]), np.array([[1 - uv.sum(), uv[0], uv[1]]])
+    raise AssertionError("point not on the triangles")
+
+
+def test_progress_cancel_and_report():
+    sc = _shadow_scene(1.0)
+    seen = []
+    sol = solve(sc, SolverSettings.preset("DRAFT"), progress=lambda *a: seen.append(a))
+    phases = {a[0] for a in seen}
+    assert {"prepare", "link", "solve"} <= phases
+    assert all(0.0 <= a[1] <= 1.0 and isinstance(a[2], str) for a in seen)
+    sol.corner_values()
+    r = sol.report
+    assert set(r["phases"]) >= {"prepare", "link", "solve", "evaluate"}
+    c = r["counts"]
+    assert c["input_triangles"] == sc.n_triangles and c["roots"] >= 3
+    assert c["elements"] > c["roots"] and c["links"] > 0 and c["rays"] > 0
+    assert c["iterations"] >= 1 and 0 <= c["residual"] < 1e-3
+    calls = []
+
+    def cancel():
+        calls.append(1)
+        return len(calls) > 3
+    with pytest.raises(Cancelled):
+        solve(sc, SolverSettings.preset("DRAFT"), cancel=cancel)
+
+
+def test_domain_errors_say_what_to_fix():
+    T = grid(2, (0, 0, 0), (1, 0, 0), (0, 1, 0))
+    with pytest.raises(SolverError, match="no lights and no emitters"):
+        solve(SolverScene.build(T))
+    with pytest.raises(SolverError, match="nothing to bake"):
+        solve(SolverScene.build(T, baked=False, lights=Lights.from_list([dict(kind="SUN")])))
+    bad = T.copy()
+    bad[0, 0, 0] = np.nan
+    with pytest.raises(SolverError, match="non-finite"):
+        SolverScene.build(bad)
