@@ -45,7 +45,7 @@ def main() -> None:
     if profiler:
         profiler.stop()
     pv = per_vertex(desc, corners, values)
-    rels = []
+    rels, rels_open = [], []
     print(f"preset {args.preset}: solve + evaluation at every corner {seconds:.2f} s")
     print("phases:", {k: round(v, 3) for k, v in sol.report["phases"].items()})
     print("counts:", sol.report["counts"])
@@ -56,10 +56,19 @@ def main() -> None:
         ok = r > 1e-6
         rel = np.abs(v - r)[ok] / r[ok]
         rels.append(rel)
+        # vertices where a box stands on the floor: Cycles samples exactly on the contact
+        # line there (about 7x darker than the limit from the box side); shown apart
+        contact = np.zeros(v.shape, bool)
+        if "box" in str(name):
+            contact[desc.object(str(name)).vertices[:, 2] < 1e-9] = True
+        rels_open.append(np.abs(v - r)[ok & ~contact] / r[ok & ~contact])
         ratio = v.mean(0) / r.mean(0)
         print(f"{name:10s} {np.array2string(ratio, precision=3):32s} {np.sqrt((rel ** 2).mean()):.3f}")
     rms = float(np.sqrt((np.concatenate(rels) ** 2).mean()))
     print(f"RMS relative error over all vertices: {rms:.3f} (target 0.05)")
+    rms_open = float(np.sqrt((np.concatenate(rels_open) ** 2).mean()))
+    print(f"... without the {sum(int((desc.object(str(n)).vertices[:, 2] < 1e-9).sum()) for n in ref['objects'] if 'box' in str(n))} "
+          f"vertices on the boxes' contact lines with the floor: {rms_open:.3f}")
     print(f"Cycles reference: {int(ref['samples'])} samples in {float(ref['seconds']):.0f} s; "
           f"Cycles reaches 5 % at about {float(ref['samples_for_5pct']):.0f} samples, "
           f"{float(ref['seconds_for_5pct']):.0f} s")

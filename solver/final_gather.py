@@ -3,8 +3,8 @@
 A point on a leaf receives light through the links of its leaf and of every ancestor (the
 hierarchy's form factor matrix, §3.2). Instead of the leaf's average, the final gather
 re-evaluates those links *at the point*: the exact point-to-triangle form factor (the source
-clipped to the point's hemisphere), times the visibility of shadow rays from the point, times
-the source's solved radiosity — plus the analytic lights evaluated at the point. The result
+clipped to the point's hemisphere), times the visibility of shadow rays from the point,
+times the source's solved radiosity — plus the analytic lights evaluated at the point. The result
 is a function of position only, so vertex colours and texels have no seams at element
 boundaries and shadow edges are as sharp as the output points are dense. A point on a crease
 takes the limit from inside its own surface (as Cycles' vertex bake does).
@@ -19,13 +19,13 @@ import numpy as np
 from .form_factors import point_to_clipped_triangle
 from .geometry import child_bary, points_at, sample_bary
 from .hierarchy import Hierarchy
-from .lights import irradiance
+from .lights import shadowed_irradiance
 from .refine import Links, sample_visibility
 from .scene import AREA, Lights
 from .visibility import Occluders
 
 BATCH_PAIRS = 1 << 18   # (point, link) pairs per array step
-EMITTER_RAYS = 4        # times the shadow rays, for links whose source emits
+EMITTER_RAYS = 4        # times the shadow rays, per point and emitting source
 INSET = 1e-4            # of the way from an output point to its leaf's centre
 
 
@@ -89,9 +89,12 @@ class FinalGather:
                 self.tick("evaluate", s / max(total, 1), "final gather")
             pp, q = pair_pt[s:s + BATCH_PAIRS], self.src[pair_link[s:s + BATCH_PAIRS]]
             f = point_to_clipped_triangle(x[pp][:, None, :], n[pp], H.tri[q], H.normal[q])[:, 0]
+            # shadow rays from the point itself; direct light gets more (its penumbrae are
+            # what a viewer sees first). Reusing a link's own visibility where it was all or
+            # nothing was tried: 2.6 s instead of 4.4 s on the DRAFT Cornell box, but the
+            # MEDIUM bake's per-vertex error rose from 6.9 % to 9.4 %
             vis = np.zeros(len(pp))
             emitter = H.Be[q].max(1) > 0
-            # direct light gets more rays: its penumbrae are what a viewer sees first
             for sel, rays in ((emitter, K * EMITTER_RAYS), (~emitter, K)):
                 lit = np.flatnonzero((f > 0) & sel)
                 if len(lit) == 0:
@@ -114,11 +117,5 @@ class FinalGather:
         li = np.tile(np.repeat(A, S), k)
         xa = np.repeat(x, S * len(A), 0)
         na = np.repeat(n, S * len(A), 0)
-        E, target, is_dir = irradiance(self.lights, li, xa, na, rng)
-        vis = np.zeros(len(xa))
-        lit = E.max(1) > 0
-        seg = lit & ~is_dir
-        vis[seg] = self.occ.segments_visible(xa[seg], target[seg], na[seg])
-        ray = lit & is_dir
-        vis[ray] = self.occ.rays_visible(xa[ray], target[ray], na[ray])
-        return (E * vis[:, None]).reshape(k, S * len(A), 3).sum(1) / S
+        E = shadowed_irradiance(self.lights, li, xa, na, self.occ, rng)
+        return E.reshape(k, S * len(A), 3).sum(1) / S

@@ -153,3 +153,17 @@ def irradiance(L: Lights, li: np.ndarray, x: np.ndarray, n: np.ndarray,
             (st * np.sin(phi))[:, None] * b
         target[is_dir] = dirs
     return E, target, is_dir
+
+
+def shadowed_irradiance(L: Lights, li: np.ndarray, x: np.ndarray, n: np.ndarray, occ,
+                        rng: np.random.Generator) -> np.ndarray:
+    """Irradiance (N,3) at points x with normals n from lights li (N,), one jittered shadow
+    ray each through ``occ`` (a visibility.Occluders)."""
+    E, target, is_dir = irradiance(L, li, x, n, rng)
+    vis = np.zeros(len(x))
+    lit = E.max(1) > 0
+    seg = lit & ~is_dir
+    vis[seg] = occ.segments_visible(x[seg], target[seg], n[seg])
+    ray = lit & is_dir
+    vis[ray] = occ.rays_visible(x[ray], target[ray], n[ray])
+    return E * vis[:, None]

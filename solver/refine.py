@@ -17,8 +17,8 @@ receivers and analytic lights. One step evaluates the whole batch:
    source otherwise, the larger on shadow edges; never one at the minimum area) — all
    splits of a step in one batch — and their child pairs form the next wavefront.
 
-Links are returned as arrays ``recv, src, F, kernel`` where ``kernel`` is the error per unit
-source radiosity, so re-refinement after a solve (multigridding) can re-test them cheaply.
+Links are kept as arrays (:class:`Links`) whose ``kernel`` is the error per unit source
+radiosity, so re-refinement after a solve (multigridding) can re-test them cheaply.
 """
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ from .form_factors import (FULL, NONE, PARTIAL, facing, point_to_clipped_triangl
                            point_to_triangle)
 from .geometry import points_at, sample_bary, sample_bary_pairs
 from .hierarchy import Hierarchy
-from .lights import irradiance
+from .lights import shadowed_irradiance
 from .scene import Lights
 from .visibility import Occluders
 
@@ -44,6 +44,10 @@ NEAR_FACTOR = 4       # ... and gets this many times the shadow rays
 
 @dataclass
 class Links:
+    """The links, one row each: receiver and source element rows, the form factor F (with
+    visibility) and the oracle's kernel error (per unit source radiosity)."""
+
+    FIELDS = ("recv", "src", "F", "kernel")
     recv: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     src: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     F: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -52,18 +56,16 @@ class Links:
     def __len__(self) -> int:
         return len(self.recv)
 
-    def extend(self, recv, src, F, kernel) -> None:
-        self.recv = np.concatenate([self.recv, recv])
-        self.src = np.concatenate([self.src, src])
-        self.F = np.concatenate([self.F, F])
-        self.kernel = np.concatenate([self.kernel, kernel])
+    def extend(self, **rows) -> None:
+        for f in self.FIELDS:
+            setattr(self, f, np.concatenate([getattr(self, f), rows[f]]))
 
     def take(self, keep: np.ndarray) -> None:
-        self.recv, self.src = self.recv[keep], self.src[keep]
-        self.F, self.kernel = self.F[keep], self.kernel[keep]
+        for f in self.FIELDS:
+            setattr(self, f, getattr(self, f)[keep])
 
     def nbytes(self) -> int:
-        return self.recv.nbytes + self.src.nbytes + self.F.nbytes + self.kernel.nbytes
+        return sum(getattr(self, f).nbytes for f in self.FIELDS)
 
 
 @dataclass
@@ -142,7 +144,7 @@ class Refiner:
         redo = (wb[oi] * shadow > self.eps) & ~floor[oi]
         acc = oi[~redo]
         kernel = np.maximum(np.maximum(var, src_term)[acc], shadow[~redo])
-        self.links.extend(p[acc], q[acc], F[~redo], kernel)
+        self.links.extend(recv=p[acc], src=q[acc], F=F[~redo], kernel=kernel)
 
         rest = np.ones(len(p), bool)
         rest[acc] = False
@@ -218,14 +220,7 @@ class Refiner:
             x = points_at(H.tri[p], sample_bary(k, K, self.rng)).reshape(-1, 3)
             nrm = np.repeat(H.normal[p], K, 0)
             lk = np.repeat(li, K)
-            E, target, is_dir = irradiance(lights, lk, x, nrm, self.rng)
-            vis = np.zeros(len(x))
-            lit = E.max(1) > 0
-            seg = lit & ~is_dir
-            vis[seg] = self.occ.segments_visible(x[seg], target[seg], nrm[seg])
-            ray = lit & is_dir
-            vis[ray] = self.occ.rays_visible(x[ray], target[ray], nrm[ray])
-            Ev = (E * vis[:, None]).reshape(k, K, 3)
+            Ev = shadowed_irradiance(lights, lk, x, nrm, self.occ, self.rng).reshape(k, K, 3)
             mean = Ev.mean(1)
             lum = Ev.max(2)
             err = H.weight[p] * H.boost[p] * (lum.max(1) - lum.min(1))
