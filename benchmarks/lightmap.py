@@ -2,7 +2,7 @@
 
     python benchmarks/lightmap.py [--densities 64 128 256] [--preset DRAFT] [--grid 8]
                                   [--samples 16 64 256] [--reference-samples 1024]
-                                  [--spacing 1]
+                                  [--spacing 1 2 4]
 
 For each density (texels per metre): seconds of unwrap, rasterise, evaluate, dilate, save of
 ``blender.lightmap.write_lightmaps`` (plus the solve), then Cycles (DIFFUSE, DIRECT +
@@ -11,7 +11,9 @@ compared per texel (RMS relative error over the texels ``cycles_reference.texel_
 keeps: baked by both, away from chart edges and the dark) with a high-sample Cycles
 reference. Reported: our error, and Cycles' seconds at the
 sample count interpolated (error^2 ~ k/n) to reach the same error. Target: the whole
-lightmap bake at least 10x faster than Cycles at equal error.
+lightmap bake at least 10x faster than Cycles at equal error. With several ``--spacing``
+values (``lightmap_sample_spacing``), each is baked (solve included) and compared with the
+same Cycles reference and ladder.
 
 Runs the installed extension in a private profile (as the tests do).
 """
@@ -66,7 +68,7 @@ def main() -> None:
     ap.add_argument("--grid", type=int, default=8)
     ap.add_argument("--samples", type=int, nargs="+", default=[16, 64, 256])
     ap.add_argument("--reference-samples", type=int, default=1024)
-    ap.add_argument("--spacing", type=float, default=1.0,
+    ap.add_argument("--spacing", type=float, nargs="+", default=[1.0],
                     help="lightmap_sample_spacing: texels between evaluations (0 = every texel)")
     args = ap.parse_args()
     addon = rb_profile.install_extension(rb_profile.build_zip())
@@ -78,17 +80,20 @@ def main() -> None:
         desc = cornell_box(args.grid)
         objs = build(desc)
         names = [o.name for o in desc.objects]
-        props = SimpleNamespace(lightmap_resolution=density, lightmap_margin=2,
-                                lightmap_sample_spacing=args.spacing,
-                                lightmap_format="OPEN_EXR", output="IRRADIANCE",
-                                lightmap_folder=tempfile.mkdtemp() + os.sep)
-        t0 = time.perf_counter()
-        ex = extract.extract(bpy.context.evaluated_depsgraph_get(), bpy.context.scene)
-        sol = solver.solve(ex.scene, solver.SolverSettings.preset(args.preset))
-        t_solve = time.perf_counter() - t0
-        rep = lm.write_lightmaps(ex, sol, props)
-        total = time.perf_counter() - t0
-        ours = {n: pixels(bpy.data.images[f"Lightmap {n}"]) for n in names}
+        runs = []
+        for spacing in args.spacing:
+            props = SimpleNamespace(lightmap_resolution=density, lightmap_margin=2,
+                                    lightmap_sample_spacing=spacing,
+                                    lightmap_format="OPEN_EXR", output="IRRADIANCE",
+                                    lightmap_folder=tempfile.mkdtemp() + os.sep)
+            t0 = time.perf_counter()
+            ex = extract.extract(bpy.context.evaluated_depsgraph_get(), bpy.context.scene)
+            sol = solver.solve(ex.scene, solver.SolverSettings.preset(args.preset))
+            t_solve = time.perf_counter() - t0
+            rep = lm.write_lightmaps(ex, sol, props)
+            total = time.perf_counter() - t0
+            ours = {n: pixels(bpy.data.images[f"Lightmap {n}"]) for n in names}
+            runs.append((spacing, t_solve, rep, total, ours))
         masks = {}
         for t, target in enumerate(ex.targets):
             rows = np.flatnonzero(ex.tri_target == t)
@@ -104,7 +109,6 @@ def main() -> None:
                                      args.reference_samples, seed=0)
         masks = {n: cref.texel_masks(masks[n], ref[n])[1] for n in names}
         texels = sum(int(m.sum()) for m in masks.values())
-        err = rms(ours, ref, masks)
         ladder = []
         for i, s in enumerate(args.samples):
             vals, secs = cref.image_bake(bpy.context.scene, meshes, images, s, seed=1 + i)
@@ -113,18 +117,20 @@ def main() -> None:
         lt = np.array([x[1] for x in ladder])
         le = np.array([x[2] for x in ladder])
         k = np.median(le ** 2 / (1 / ls + 1 / args.reference_samples))
-        n_eq = k / max(err ** 2, 1e-12)
         per_sample = (lt[-1] - lt[0]) / max(ls[-1] - ls[0], 1)
-        t_eq = lt[0] + per_sample * (n_eq - ls[0])
-        print(f"\n{density:g} texels/m: {texels} texels in {len(names)} images; solve "
-              f"{t_solve:.2f} s; lightmap steps "
-              + ", ".join(f"{k_} {v:.2f} s" for k_, v in rep["seconds"].items())
-              + f"; total {total:.2f} s")
-        print(f"  ours: RMS rel err vs Cycles {args.reference_samples} spp = {err:.4f}")
+        print(f"\n{density:g} texels/m: {texels} texels compared in {len(names)} images")
         for s, secs, e in ladder:
             print(f"  Cycles {s:5d} spp: {secs:7.2f} s, RMS rel err {e:.4f}")
-        print(f"  Cycles at equal error: ~{n_eq:.0f} spp, ~{t_eq:.1f} s -> speed-up "
-              f"{t_eq / total:.2f}x (target >= 10x)", flush=True)
+        print(f"  Cycles reference {args.reference_samples} spp: {t_ref:.1f} s")
+        for spacing, t_solve, rep, total, ours in runs:
+            err = rms(ours, ref, masks)
+            n_eq = k / max(err ** 2, 1e-12)
+            t_eq = lt[0] + per_sample * (n_eq - ls[0])
+            print(f"  spacing {spacing:g}: solve {t_solve:.2f} s; lightmap steps "
+                  + ", ".join(f"{k_} {v:.2f} s" for k_, v in rep["seconds"].items())
+                  + f"; total {total:.2f} s; RMS rel err {err:.4f}; Cycles at equal error "
+                  f"~{n_eq:.0f} spp, ~{t_eq:.1f} s -> speed-up {t_eq / total:.2f}x "
+                  f"(target >= 10x)", flush=True)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from .form_factors import point_to_clipped_triangle
 from .geometry import child_bary, points_at, sample_bary
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
+from .parallel import batch_rng, ordered_map
 from .refine import Links, sample_visibility
 from .scene import AREA, Lights
 from .visibility import Occluders
@@ -31,8 +32,8 @@ INSET = 1e-4            # of the way from an output point to its leaf's centre
 
 class FinalGather:
     def __init__(self, H: Hierarchy, links: Links, lights: Lights, occ: Occluders,
-                 rays: int, light_samples: int, seed: int, tick=None):
-        self.H, self.lights, self.occ, self.tick = H, lights, occ, tick
+                 rays: int, light_samples: int, seed: int, tick=None, threads: int = 1):
+        self.H, self.lights, self.occ, self.tick, self.threads = H, lights, occ, tick, threads
         self.rays, self.light_samples, self.seed = rays, light_samples, seed
         order = np.argsort(links.recv, kind="stable")
         self.src = links.src[order]
@@ -81,7 +82,6 @@ class FinalGather:
         out = np.zeros((k, 3))
         if k == 0:
             return out
-        rng = np.random.default_rng(self.seed + 7919)
         n = H.normal[root]
         # ancestor paths: (point, element) pairs, leaf first
         e = self.leaf_of(root, bary)
@@ -108,9 +108,9 @@ class FinalGather:
         offs = np.arange(total) - np.repeat(np.cumsum(c) - c, c)
         pair_link = np.repeat(self.start[el_idx], c) + offs
         K = self.rays
-        for s in range(0, total, BATCH_PAIRS):
-            if self.tick is not None:  # progress, and the caller's cancel check
-                self.tick("evaluate", s / max(total, 1), "final gather")
+
+        def batch(s):
+            rng = batch_rng(self.seed, 7919, s // BATCH_PAIRS)
             pl = pair_link[s:s + BATCH_PAIRS]
             pp, q = pair_pt[s:s + BATCH_PAIRS], self.src[pl]
             f = point_to_clipped_triangle(x[pp][:, None, :], n[pp], H.tri[q], H.normal[q])[:, 0]
@@ -134,16 +134,35 @@ class FinalGather:
                 v, front = sample_visibility(H, self.occ, q[lit], xa, n[pp[lit]], y,
                                              np.ones(y.shape[:2], bool), record=False)
                 vis[lit] = v.sum(1) / front
-            sink(pp, q, f * vis)
+            return pp, q, f * vis
+
+        def poll(i):
+            if self.tick is not None:  # progress, and the caller's cancel check
+                self.tick("evaluate", i * BATCH_PAIRS / max(total, 1), "final gather")
+
+        for pp, q, fv in ordered_map(batch, range(0, total, BATCH_PAIRS), self.threads, poll):
+            sink(pp, q, fv)
         if len(self.analytic):
-            out += self.direct(x, n, rng)
+            out += self.direct(x, n)
         return out
 
-    def direct(self, x: np.ndarray, n: np.ndarray, rng) -> np.ndarray:
+    def direct(self, x: np.ndarray, n: np.ndarray) -> np.ndarray:
         """Irradiance (k,3) from the analytic lights at points x with normals n."""
-        k, S, A = len(x), self.light_samples, self.analytic
-        li = np.tile(np.repeat(A, S), k)
-        xa = np.repeat(x, S * len(A), 0)
-        na = np.repeat(n, S * len(A), 0)
-        E = shadowed_irradiance(self.lights, li, xa, na, self.occ, rng)
-        return E.reshape(k, S * len(A), 3).sum(1) / S
+        S, A = self.light_samples, self.analytic
+        step = max(1, BATCH_PAIRS // (S * len(A)))
+
+        def batch(s):
+            xs, ns = x[s:s + step], n[s:s + step]
+            li = np.tile(np.repeat(A, S), len(xs))
+            xa = np.repeat(xs, S * len(A), 0)
+            na = np.repeat(ns, S * len(A), 0)
+            E = shadowed_irradiance(self.lights, li, xa, na, self.occ,
+                                    batch_rng(self.seed, 7927, s // step))
+            return E.reshape(len(xs), S * len(A), 3).sum(1) / S
+
+        def poll(i):
+            if self.tick is not None:
+                self.tick("evaluate", i * step / max(len(x), 1), "direct light")
+
+        parts = list(ordered_map(batch, range(0, len(x), step), self.threads, poll))
+        return np.concatenate(parts) if parts else np.zeros((0, 3))

@@ -27,9 +27,13 @@ refinement oracle) are looked up through ``root`` and cached per element.
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from .geometry import normals_areas, subdivide
+
+_EXPOSURE_LOCK = threading.Lock()   # batches of shadow rays may run on worker threads
 
 
 class Hierarchy:
@@ -116,8 +120,11 @@ class Hierarchy:
     def record_exposure(self, rows: np.ndarray, inside: np.ndarray) -> None:
         """Count shadow rays cast from element rows (one entry per ray) and which of them
         started inside a closed object."""
-        self.rays_cast += np.bincount(rows, minlength=self.n)
-        self.rays_inside += np.bincount(rows, inside.astype(float), minlength=self.n)
+        cast = np.bincount(rows, minlength=self.n)
+        inside = np.bincount(rows, inside.astype(float), minlength=self.n)
+        with _EXPOSURE_LOCK:
+            self.rays_cast += cast
+            self.rays_inside += inside
 
     def levels(self) -> list[np.ndarray]:
         """Rows per level, level 0 first."""

@@ -86,6 +86,7 @@ from . import lod
 from .lights import intensity, radiance, shape_area, sun_irradiance
 from .scene import CLUSTER, ENVIRONMENT, SUN, Lights, SolverScene
 from .settings import SolverSettings
+from .parallel import as_worker, in_worker
 from .solve import Reference, check_scene, scene_reference, solve
 from .surfaces import _locate_corners, _row_ids, connected_components, find_regions
 
@@ -328,7 +329,6 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
 # ---------------------------------------------------------------------------- solving
 
 _AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
-_worker = threading.local()
 
 
 @dataclass
@@ -348,7 +348,7 @@ class _Context:
 
     def poll(self, message: str, fraction: float = 0.0) -> None:
         """Main thread only: the user's callbacks are not thread-safe (Blender's)."""
-        if getattr(_worker, "active", False):
+        if in_worker():
             return
         if self.cancel is not None and self.cancel():
             self.cancelled.set()
@@ -533,20 +533,14 @@ def _map(ctx: _Context, fn, jobs: list) -> list:
     """fn over jobs, on ``ctx.threads`` worker threads from the outermost level (numpy and
     embree release the GIL); nested levels run in their worker. The main thread polls the
     user's cancel check and reports progress while it waits."""
-    if getattr(_worker, "active", False) or ctx.threads < 2 or len(jobs) < 2:
+    if in_worker() or ctx.threads < 2 or len(jobs) < 2:
         out = []
         for i, j in enumerate(jobs):
             ctx.poll(f"cluster {i + 1} of {len(jobs)}", i / max(len(jobs), 1))
             out.append(fn(j))
         return out
 
-    def work(j):
-        _worker.active = True
-        try:
-            return fn(j)
-        finally:
-            _worker.active = False
-
+    work = as_worker(fn)
     with ThreadPoolExecutor(max_workers=ctx.threads) as pool:
         futs = [pool.submit(work, j) for j in jobs]
         try:

@@ -33,11 +33,13 @@ from .form_factors import (FULL, NONE, PARTIAL, facing, point_to_clipped_triangl
 from .geometry import points_at, sample_bary, sample_bary_pairs
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
+from .parallel import ordered_map
 from .scene import Lights
 from .visibility import Occluders
 
 ORACLE_INSET = 0.9    # oracle points: the receiver's corners moved 10 % towards its centre
 CHUNK = 1 << 17       # pairs evaluated per array step
+PIECE = 1 << 13       # pairs per shadow-ray batch (the unit of work of a worker thread)
 NEAR_RATIO = 0.05     # a link is "near" when A_q > NEAR_RATIO pi r^2 ...
 NEAR_FACTOR = 4       # ... and gets this many times the shadow rays
 RAY_BYTES = 160       # working memory per shadow ray of a batch: 2 points (x, y), the form
@@ -87,6 +89,7 @@ class Refiner:
     capped: bool = False            # set once the budget was reached: no more subdivision
     ray_bytes: int = 0              # the current batch's shadow-ray working memory
     links: Links = field(default_factory=Links)
+    threads: int = 1                # worker threads for shadow-ray batches (solver.parallel)
 
     # -- patch to patch ------------------------------------------------------------------
     def refine_pairs(self, p: np.ndarray, q: np.ndarray) -> None:
@@ -191,12 +194,18 @@ class Refiner:
             return F, Fu
         r2 = ((H.centre[q] - H.centre[p]) ** 2).sum(1)
         near = H.area[q] > NEAR_RATIO * np.pi * r2
+        # pieces of a fixed size, each with its own generator drawn here in order: the
+        # result does not depend on how many threads evaluate them
+        jobs = []
         for sel, K in ((~near, self.shadow_rays), (near, self.shadow_rays * NEAR_FACTOR)):
             i = np.flatnonzero(sel)
-            if len(i) == 0:
-                continue
+            jobs += [(i[s:s + PIECE], K) for s in range(0, len(i), PIECE)]
+        seeds = self.rng.integers(1 << 62, size=len(jobs))
+
+        def piece(job):
+            (i, K), seed = job
             pi_, qi = p[i], q[i]
-            bp, bq = sample_bary_pairs(len(i), K, self.rng)
+            bp, bq = sample_bary_pairs(len(i), K, np.random.default_rng(seed))
             x, y = points_at(H.tri[pi_], bp), points_at(H.tri[qi], bq)
             f = np.zeros(x.shape[:2])
             full = code[i] == FULL
@@ -204,7 +213,10 @@ class Refiner:
             f[~full] = point_to_clipped_triangle(x[~full], H.normal[pi_[~full]],
                                                  H.tri[qi[~full]], H.normal[qi[~full]]) / K
             vis, front = sample_visibility(H, self.occ, qi, x, H.normal[pi_], y, f > 0)
-            F[i], Fu[i] = (f * vis).sum(1) * K / front, f.sum(1)
+            return i, (f * vis).sum(1) * K / front, f.sum(1)
+
+        for i, Fi, Fui in ordered_map(piece, zip(jobs, seeds), self.threads):
+            F[i], Fu[i] = Fi, Fui
         return F, Fu
 
     def rerefine(self, eps: float) -> tuple[np.ndarray, np.ndarray]:

@@ -4,8 +4,14 @@ Embree works in float32. Coordinates are shifted to the scene's centre and scale
 box before conversion, so a 1 mm and a 10 km scene keep the same relative precision; rays
 start and stop ``RAY_EPSILON`` (in unit-box units) short of their end points so that a
 ray does not hit the surface it leaves or the one it reaches.
+
+Queries may come from several threads at once (:mod:`solver.parallel`): the scene is
+committed (built) by a first query in the constructor, and the ray count is kept under a
+lock.
 """
 from __future__ import annotations
+
+import threading
 
 import numpy as np
 
@@ -27,11 +33,19 @@ class Occluders:
         self.scale = 1.0 / max(float((hi - lo).max()), 1e-300)
         self.count = len(tri)
         self.rays = 0
+        self._lock = threading.Lock()
         self._scene = None
         if len(tri):
             self._scene = rtcore_scene.EmbreeScene()
             v = ((tri - self.centre) * self.scale).astype(np.float32)
             self._mesh = TriangleMesh(self._scene, v)
+            # the first query builds the BVH: do it here, not in two threads at once
+            self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32),
+                            query="OCCLUDED")
+
+    def _count(self, n: int) -> None:
+        with self._lock:
+            self.rays += n
 
     def _to_unit(self, p: np.ndarray) -> np.ndarray:
         return (p - self.centre) * self.scale
@@ -51,7 +65,7 @@ class Occluders:
         out = np.ones(n)
         if self._scene is None or n == 0:
             return out
-        self.rays += n
+        self._count(n)
         ua, ub = self._to_unit(a), self._to_unit(b)
         if na is not None:
             ua = ua + na * (RAY_EPSILON * np.sign(((ub - ua) * na).sum(1)))[:, None]
@@ -90,7 +104,7 @@ class Occluders:
         out = np.ones(n)
         if self._scene is None or n == 0:
             return out
-        self.rays += n
+        self._count(n)
         org = self._to_unit(a) + direction * RAY_EPSILON
         if normal is not None:
             org = org + normal * RAY_EPSILON
