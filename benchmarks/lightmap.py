@@ -10,7 +10,10 @@ INDIRECT, no COLOR, IMAGE_TEXTURES, the same UVs) at a ladder of sample counts, 
 compared per texel (RMS relative error over the texels ``cycles_reference.texel_masks``
 keeps: baked by both, away from chart edges and the dark) with a high-sample Cycles
 reference. Reported: our error, and Cycles' seconds at the
-sample count interpolated (error^2 ~ k/n) to reach the same error. Target: the whole
+sample count interpolated to reach the same error. The noise model is Cycles' error^2 =
+k (1/n + 1/n_ref) against the reference (fitted on the ladder); our deterministic bake's
+error^2 against the reference is its own error^2 + k / n_ref, so Cycles matches it at
+n = k / (error^2 - k / n_ref). Target: the whole
 lightmap bake at least 10x faster than Cycles at equal error. With several ``--spacing``
 values (``lightmap_sample_spacing``), each is baked (solve included) and compared with the
 same Cycles reference and ladder.
@@ -122,13 +125,20 @@ def main() -> None:
         for s, secs, e in ladder:
             print(f"  Cycles {s:5d} spp: {secs:7.2f} s, RMS rel err {e:.4f}")
         print(f"  Cycles reference {args.reference_samples} spp: {t_ref:.1f} s")
+        ref_noise2 = k / args.reference_samples   # the reference's own noise, squared
+        print(f"  the reference's own noise: {np.sqrt(ref_noise2):.4f} RMS rel (k = {k:.3f})")
         for spacing, t_solve, rep, total, ours in runs:
             err = rms(ours, ref, masks)
-            n_eq = k / max(err ** 2, 1e-12)
+            # ours is deterministic: its squared error against the noisy reference is its
+            # error against the converged image plus the reference's noise (the model the
+            # ladder is fitted with); Cycles matches it at k / n = that error squared
+            own2 = err ** 2 - ref_noise2
+            n_eq = k / own2 if own2 > 0 else np.inf
             t_eq = lt[0] + per_sample * (n_eq - ls[0])
             print(f"  spacing {spacing:g}: solve {t_solve:.2f} s; lightmap steps "
                   + ", ".join(f"{k_} {v:.2f} s" for k_, v in rep["seconds"].items())
-                  + f"; total {total:.2f} s; RMS rel err {err:.4f}; Cycles at equal error "
+                  + f"; total {total:.2f} s; RMS rel err vs the reference {err:.4f}, vs the "
+                  f"converged image ~{np.sqrt(max(own2, 0.0)):.4f}; Cycles at equal error "
                   f"~{n_eq:.0f} spp, ~{t_eq:.1f} s -> speed-up {t_eq / total:.2f}x "
                   f"(target >= 10x)", flush=True)
 

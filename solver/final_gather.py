@@ -26,14 +26,16 @@ from .scene import AREA, Lights
 from .visibility import Occluders
 
 BATCH_PAIRS = 1 << 18   # (point, link) pairs per array step
-EMITTER_RAYS = 4        # times the shadow rays, per point and emitting source
+EMITTER_RAYS = 4        # times the shadow rays, per point and bright emitting source
 INSET = 1e-4            # of the way from an output point to its leaf's centre
 
 
 class FinalGather:
     def __init__(self, H: Hierarchy, links: Links, lights: Lights, occ: Occluders,
-                 rays: int, light_samples: int, seed: int, tick=None, threads: int = 1):
+                 rays: int, light_samples: int, seed: int, tick=None, threads: int = 1,
+                 bright: float = 0.0):
         self.H, self.lights, self.occ, self.tick, self.threads = H, lights, occ, tick, threads
+        self.bright = bright
         self.rays, self.light_samples, self.seed = rays, light_samples, seed
         order = np.argsort(links.recv, kind="stable")
         self.src = links.src[order]
@@ -115,11 +117,13 @@ class FinalGather:
             pp, q = pair_pt[s:s + BATCH_PAIRS], self.src[pl]
             f = point_to_clipped_triangle(x[pp][:, None, :], n[pp], H.tri[q], H.normal[q])[:, 0]
             # shadow rays from the point itself; direct light gets more (its penumbrae are
-            # what a viewer sees first). Reusing a link's own visibility where it was all or
+            # what a viewer sees first) where it is bright: an emitter sending the point
+            # more than ``bright`` (the refinement's BF threshold) -- a lamp three rooms
+            # away gets the rays of any other source. Reusing a link's own visibility where it was all or
             # nothing was tried: 2.6 s instead of 4.4 s on the DRAFT Cornell box, but the
             # MEDIUM bake's per-vertex error rose from 6.9 % to 9.4 %
             vis = np.zeros(len(pp))
-            emitter = H.Be[q].max(1) > 0
+            emitter = (H.Be[q].max(1) > 0) & (f * H.B[q].max(1) > self.bright)
             trace = np.ones(len(pp), bool)
             if link_visibility:
                 vl = self.V[pl]

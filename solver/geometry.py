@@ -14,9 +14,11 @@ _R2 = np.array([1.0 / _PHI2, 1.0 / _PHI2 ** 2])
 
 def _fold(uv: np.ndarray) -> np.ndarray:
     """Unit-square samples (..., 2) to barycentrics (..., 3), uniform on the triangle."""
-    fold = uv.sum(-1) > 1.0
-    uv[fold] = 1.0 - uv[fold]
-    return np.concatenate([1.0 - uv.sum(-1, keepdims=True), uv], -1)
+    uv = np.where((uv[..., 0] + uv[..., 1] > 1.0)[..., None], 1.0 - uv, uv)
+    out = np.empty(uv.shape[:-1] + (3,))
+    out[..., 1:] = uv
+    out[..., 0] = 1.0 - uv[..., 0] - uv[..., 1]
+    return out
 
 
 def cross_normals(tri: np.ndarray) -> np.ndarray:
@@ -87,7 +89,7 @@ def sample_bary_pairs(count: int, samples: int, rng: np.random.Generator
 
 def points_at(tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
     """Points of (n, 3, 3) triangles at (n, k, 3) coordinates: (n, k, 3)."""
-    return np.einsum("nkc,ncx->nkx", bary, tri)
+    return np.matmul(bary, tri)  # a batched (k,3) x (3,3) product; einsum is 6x slower
 
 
 def barycentric(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

@@ -28,7 +28,7 @@ rules that turn them into radiometric quantities live in :mod:`solver.lights`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -86,6 +86,10 @@ class Lights:
 
     def __len__(self) -> int:
         return int(self.kind.shape[0])
+
+    def take(self, rows: np.ndarray) -> "Lights":
+        """The lights ``rows`` (indices or a (m,) mask) selects, in order."""
+        return Lights(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
 
     @staticmethod
     def empty() -> "Lights":
