@@ -5,8 +5,14 @@ and the heavy-object case the thesis names as its weakness.
    localisation at the same recursion depth, seconds (final gather at every corner
    included), surfaces, faces before/after LOD, elements, links, and LOD's difference
    against LOD off: total reflected flux and per-vertex RMS relative E/pi without the
-   objects' contact corners (as benchmarks/localisation.py). Target (issue 7): >= 1.5x
-   faster at 26,833 surfaces with RMS <= 3 % and flux within 1 %.
+   corners where parts touch or are buried in each other
+   (:func:`scenes.description.contact_corners`: wheels on the floor, a monitor on the
+   desk, a leaf's base in its stem -- a limit along a contact line, or the few shadow rays
+   that leak out of a part, which one stray ray moves by tens of per cent). ``--noise`` adds LOD off with seed 1: its RMS against
+   seed 0 is the solver's own seed-to-seed difference, the floor of the RMS column (a
+   changed sub-scene is another random realisation of its refinement and final gather).
+   Target (issue 7): >= 1.5x faster at 26,833 surfaces with RMS <= 3 % and flux within
+   1 %.
 2. Heavy objects (:func:`scenes.heavy.heavy_scene`, three displaced tori on a floor) at the
    given triangle counts, LOD on (and off with ``--heavy-off`` up to a size): seconds, peak
    resident memory of the process that ran the case (each case in its own subprocess,
@@ -14,6 +20,7 @@ and the heavy-object case the thesis names as its weakness.
 
     python benchmarks/lod.py --preset DRAFT --offices 1 4 16 --heavy 100000 300000 1000000
     python benchmarks/lod.py --offices 1 --heavy 100000 --heavy-off 100000   # a quick look
+    python benchmarks/lod.py --offices 2 --noise --heavy                     # RMS vs noise
     python benchmarks/lod.py --offices --heavy 100000 --profile              # pyinstrument
 
 Recursion depth defaults to 0: at depth 1 the nested detachment of the office groups'
@@ -37,12 +44,12 @@ sys.path.insert(0, str(REPO))
 
 import bpy  # noqa: E402,F401  (mathutils, for the CDT, exists only after `import bpy`)
 
-from scenes.description import to_solver_scene  # noqa: E402
+from scenes.description import contact_corners, to_solver_scene  # noqa: E402
 from scenes.heavy import heavy_scene  # noqa: E402
 from scenes.office import office_scene  # noqa: E402
 from solver import SolverSettings, solve_localised  # noqa: E402
 
-CONTACT = 0.01  # m: object corners this close above the floor are contact points
+CONTACT = 0.01  # m: corners this close to another object's surface are contact points
 
 
 def run(scene, settings):
@@ -52,10 +59,8 @@ def run(scene, settings):
     return sol, values, time.perf_counter() - t0
 
 
-def compare(scene, values, ref_values):
+def compare(values, ref_values, touch):
     a, b = values.max(-1).ravel(), ref_values.max(-1).ravel()
-    floor = np.repeat(scene.object_id == 0, 3)
-    touch = ~floor & (scene.triangles[..., 2].ravel() < CONTACT)
     keep = (b > 1e-2 * b.max()) & ~touch
     return float(np.sqrt(np.mean(((a - b)[keep] / b[keep]) ** 2)))
 
@@ -69,9 +74,13 @@ def offices(args):
           f"{'faces':>13s} {'elements':>9s} {'links':>9s} {'dFlux':>7s} {'RMS':>6s}")
     for n in args.offices:
         scene, _ = to_solver_scene(office_scene(n, seed=n))
+        touch = contact_corners(scene, CONTACT)
         ref = None
-        for name, use in (("loc", False), ("LOD+loc", True)):
-            st = SolverSettings.preset(args.preset, recursion_depth=args.depth, use_lod=use)
+        runs = [("loc", False, 0), ("LOD+loc", True, 0)]
+        runs += [("loc seed 1", False, 1)] if args.noise else []
+        for name, use, seed in runs:
+            st = SolverSettings.preset(args.preset, recursion_depth=args.depth, use_lod=use,
+                                       seed=seed)
             sol, values, sec = run(scene, st)
             c = sol.report["counts"]
             refl = float(sol.flux()["reflected"].max())
@@ -80,9 +89,10 @@ def offices(args):
                 extra = f"{'':>8s} {'':>13s}"
                 d_flux = rms = float("nan")
             else:
-                extra = (f"{ref[0] / sec:8.2f} "
-                         f"{c['lod_faces_before']:6d}>{c['lod_faces_after']:<6d}")
-                d_flux, rms = refl / ref[1] - 1, compare(scene, values, ref[2])
+                extra = (f"{ref[0] / sec:8.2f} " + (
+                    f"{c['lod_faces_before']:6d}>{c['lod_faces_after']:<6d}" if use else
+                    f"{'':>13s}"))
+                d_flux, rms = refl / ref[1] - 1, compare(values, ref[2], touch)
             print(f"office x{n:<2d} {scene.n_triangles:8d} {name:10s} {sec:8.2f} {extra} "
                   f"{c['elements']:9d} {c['links']:9d} {d_flux:+7.3f} {rms:6.3f}", flush=True)
 
@@ -137,6 +147,8 @@ def main() -> None:
     ap.add_argument("--depth", type=int, default=0)
     ap.add_argument("--offices", type=int, nargs="*", default=[1, 4, 16])
     ap.add_argument("--heavy", type=int, nargs="*", default=[100000, 300000, 1000000])
+    ap.add_argument("--noise", action="store_true",
+                    help="also solve the offices LOD off with seed 1 (the RMS yardstick)")
     ap.add_argument("--heavy-off", type=int, default=0,
                     help="also run LOD off for heavy scenes up to this many triangles")
     ap.add_argument("--profile", action="store_true", help="pyinstrument the LOD heavy runs")

@@ -27,6 +27,9 @@ spot_size, spot_blend, shape, size, size_y, normalize).
 the :class:`~solver.scene.SolverScene` plus ``corners`` (n_tri, 3) i8: for each triangle
 corner, the vertex index within its object (``object_id`` says which object). Triangles of
 object ``i`` are contiguous and in face order; ``object_id == i``.
+:func:`per_vertex` averages corner values onto the objects' vertices, and
+:func:`contact_corners` finds the corners where objects touch (left out of per-vertex
+comparisons).
 
 The solver is imported lazily, relatively when ``scenes`` is a subpackage of the add-on,
 else as the top-level ``solver`` (the repository root on ``sys.path``, as ``tests/`` do).
@@ -143,4 +146,51 @@ def per_vertex(desc: SceneDescription, corners: np.ndarray, corner_values,
         np.add.at(s, flat[m], vals[m])
         n = np.bincount(flat[m], minlength=nv)
         out[o.name] = s / np.maximum(n, 1)[:, None]
+    return out
+
+
+def contact_corners(scene, distance: float = 0.01) -> np.ndarray:
+    """(n_tri * 3,) bool: triangle corners (in ``corner_values(...).reshape(-1, ...)``
+    order) where parts touch: within ``distance`` (m) of another object's surface (wheels
+    on the floor, a monitor on a desk), or buried in another part of the same object --
+    within ``distance`` of its surface, on its back side (a leaf's base in its stem, a
+    leg in the desk top; parts are the objects' connected pieces). Irradiance there is a
+    limit along a contact line, different on each side of it, or the few shadow rays that
+    leak out of the part a corner is buried in; per-vertex comparisons leave these
+    corners out. One pass per part over the corners inside its box grown by
+    ``distance``."""
+    try:
+        from ..solver.lod import closest_point
+        from ..solver.surfaces import _row_ids, connected_components
+    except ImportError:  # `scenes` imported top-level (as in tests/ and benchmarks/)
+        from solver.lod import closest_point
+        from solver.surfaces import _row_ids, connected_components
+    tri = scene.triangles
+    pts = tri.reshape(-1, 3)
+    # parts: corners of one object at one position are one vertex; connected pieces
+    vid = _row_ids(np.repeat(scene.object_id, 3), pts + 0.0).reshape(-1, 3)
+    comp = connected_components(int(vid.max()) + 1 if vid.size else 0,
+                                np.r_[vid[:, 0], vid[:, 1]], np.r_[vid[:, 1], vid[:, 2]])
+    part = comp[vid[:, 0]]
+    po, oo = np.repeat(part, 3), np.repeat(scene.object_id, 3)
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    out = np.zeros(len(pts), bool)
+    order = np.argsort(part, kind="stable")
+    bounds = np.r_[0, np.cumsum(np.bincount(part))]
+    for b in range(len(bounds) - 1):   # a loop over parts, not triangles
+        rows = order[bounds[b]:bounds[b + 1]]
+        T, obj = tri[rows], scene.object_id[rows[0]]
+        lo, hi = T.reshape(-1, 3).min(0) - distance, T.reshape(-1, 3).max(0) + distance
+        near = np.flatnonzero((po != b) & ~out & (pts >= lo).all(1) & (pts <= hi).all(1))
+        step = max(1, (1 << 21) // len(T))
+        for s in range(0, len(near), step):
+            c = near[s:s + step]
+            k, f = np.repeat(c, len(T)), np.tile(np.arange(len(T)), len(c))
+            _, q = closest_point(pts[k], T[f])
+            d2 = ((q - pts[k]) ** 2).sum(1).reshape(len(c), len(T))
+            j = d2.argmin(1)
+            close = d2[np.arange(len(c)), j] < distance ** 2
+            qj = q.reshape(len(c), len(T), 3)[np.arange(len(c)), j]
+            behind = ((pts[c] - qj) * nrm[rows[j]]).sum(1) < 0
+            out[c[close & ((oo[c] != obj) | behind)]] = True
     return out

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .form_factors import point_to_clipped_triangle
-from .geometry import child_bary, points_at, sample_bary
+from .geometry import child_bary, sample_in_front
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
 from .parallel import batch_rng, ordered_map
@@ -70,7 +70,7 @@ class FinalGather:
         return out + direct
 
     def transfer(self, root: np.ndarray, bary: np.ndarray, sink,
-                 link_visibility: bool = False) -> np.ndarray:
+                 link_visibility=False) -> np.ndarray:
         """The final gather as weights, independent of the radiosities. For points (root
         rows (k,), barycentrics (k,3)) calls ``sink(point (m,), source element (m,), F V
         (m,))`` batch by batch -- F the exact form factor from the point, V the visibility
@@ -78,12 +78,14 @@ class FinalGather:
         per point -- and returns the direct irradiance (k,3) from the analytic lights.
         ``link_visibility``: where a link's own rays found its source wholly visible or
         wholly hidden, take that instead of tracing (for the leaves' gather inside the
-        solve, not for output points, whose shadows must be sharp)."""
+        solve, not for output points, whose shadows must be sharp); a bool, or one per
+        point."""
         H = self.H
         k = len(root)
         out = np.zeros((k, 3))
         if k == 0:
             return out
+        reuse = np.broadcast_to(np.asarray(link_visibility, bool), (k,))
         n = H.normal[root]
         # ancestor paths: (point, element) pairs, leaf first
         e = self.leaf_of(root, bary)
@@ -125,18 +127,18 @@ class FinalGather:
             vis = np.zeros(len(pp))
             emitter = (H.Be[q].max(1) > 0) & (f * H.B[q].max(1) > self.bright)
             trace = np.ones(len(pp), bool)
-            if link_visibility:
+            if reuse.any():
                 vl = self.V[pl]
-                known = (vl == 0.0) | (vl == 1.0)
+                known = ((vl == 0.0) | (vl == 1.0)) & reuse[pp]
                 vis[known], trace = vl[known], ~known
             for sel, rays in ((emitter & trace, K * EMITTER_RAYS), (~emitter & trace, K)):
                 lit = np.flatnonzero((f > 0) & sel)
                 if len(lit) == 0:
                     continue
-                y = points_at(H.tri[q[lit]], sample_bary(len(lit), rays, rng))
+                y = sample_in_front(x[pp[lit]], n[pp[lit]], H.tri[q[lit]], rays, rng)
                 xa = np.repeat(x[pp[lit]][:, None], rays, 1)
                 v, front = sample_visibility(H, self.occ, q[lit], xa, n[pp[lit]], y,
-                                             np.ones(y.shape[:2], bool), record=False)
+                                             np.ones(y.shape[:2], bool))
                 vis[lit] = v.sum(1) / front
             return pp, q, f * vis
 

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import orthonormal
 from .scene import AREA, ELLIPSE, POINT, RECTANGLE, SPOT, SUN, Lights
 from .surfaces import _plane_basis
 
@@ -92,7 +93,7 @@ def light_vertices(lights: Lights | None, emitter_triangles: np.ndarray | None =
                 down.append(sun[~soft])
             if soft.any():
                 s = sun[soft]
-                a, b = _orthonormal(d[soft])
+                a, b = orthonormal(d[soft])
                 # rim of the cone of half-angle angle/2, pushed out so that the polygonal
                 # cone circumscribes the circular one
                 t = np.tan(0.5 * L.angle[s]) / np.cos(np.pi / SUN_RIM_DIRECTIONS)
@@ -109,14 +110,6 @@ def light_vertices(lights: Lights | None, emitter_triangles: np.ndarray | None =
         pown.append(np.repeat(m + np.arange(len(tri)), 3))
     return (np.concatenate(pts), np.concatenate(dirs), np.concatenate(pown),
             np.concatenate(down))
-
-
-def _orthonormal(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors (k,3) completing each unit d (k,3) to an orthonormal frame."""
-    helper = np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-    a = np.cross(helper, d)
-    a /= np.linalg.norm(a, axis=1, keepdims=True)
-    return a, np.cross(d, a)
 
 
 def convex_hull_2d(p: np.ndarray) -> np.ndarray:

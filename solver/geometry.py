@@ -21,6 +21,23 @@ def _fold(uv: np.ndarray) -> np.ndarray:
     return out
 
 
+def orthonormal(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (k,3) completing each unit d (k,3) to an orthonormal frame."""
+    helper = np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    a = np.cross(helper, d)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    return a, np.cross(d, a)
+
+
+def cosine_directions(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One cosine-distributed unit direction (k,3) about each unit normal n (k,3)."""
+    u1, u2 = rng.random(len(n)), 2.0 * np.pi * rng.random(len(n))
+    r = np.sqrt(u1)
+    a, b = orthonormal(n)
+    return ((r * np.cos(u2))[:, None] * a + (r * np.sin(u2))[:, None] * b
+            + np.sqrt(1.0 - u1)[:, None] * n)
+
+
 def cross_normals(tri: np.ndarray) -> np.ndarray:
     """Unnormalised normals (v1 - v0) x (v2 - v0), shape (n, 3); |n| = 2 * area."""
     return np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -85,6 +102,46 @@ def sample_bary_pairs(count: int, samples: int, rng: np.random.Generator
     bq = sample_bary(count, samples, rng)
     perm = rng.permuted(np.tile(np.arange(samples), (count, 1)), axis=1)
     return bp, np.take_along_axis(bq, perm[..., None], axis=1)
+
+
+def sample_in_front(x: np.ndarray, nx: np.ndarray, tri: np.ndarray, samples: int,
+                    rng: np.random.Generator) -> np.ndarray:
+    """Points (k, samples, 3) uniform on the part of each triangle tri (k,3,3) in front of
+    the plane through x (k,3) with normal nx (k,3); the whole triangle where no part is.
+
+    The part in front is a triangle or a quad (one plane clips a triangle,
+    Sutherland-Hodgman), held as two triangles (the second of zero area for a triangle);
+    each sample picks one in proportion to its area. Shadow rays towards a source that
+    lies mostly behind a point's plane (the floor beside a box seen from the box's foot)
+    then all count, instead of most of them falling behind and leaving none."""
+    k = len(tri)
+    d = np.einsum("kcx,kx->kc", tri - x[:, None, :], nx)
+    pos = d > 0
+    npos = pos.sum(1)
+    # roll each triangle so that its odd corner comes first: the one in front when one
+    # is, the one behind when two are
+    odd = np.where(npos == 1, np.argmax(pos, 1), np.argmin(pos, 1))
+    idx = (odd[:, None] + np.arange(3)) % 3
+    v = np.take_along_axis(tri, idx[:, :, None], 1)
+    dv = np.take_along_axis(d, idx, 1)
+    v0, v1, v2 = v[:, 0], v[:, 1], v[:, 2]
+
+    def cut(a, b, da, db):  # where edge a-b crosses the plane
+        t = np.divide(da, da - db, out=np.zeros_like(da), where=da != db)
+        return a + t[:, None] * (b - a)
+
+    p01 = cut(v0, v1, dv[:, 0], dv[:, 1])
+    p02 = cut(v0, v2, dv[:, 0], dv[:, 2])
+    T1, T2 = tri.copy(), np.repeat(tri[:, :1], 3, 1)   # npos 0 or 3: the triangle
+    one, two = npos == 1, npos == 2
+    T1[one] = np.stack([v0, p01, p02], 1)[one]
+    T1[two] = np.stack([p01, v1, v2], 1)[two]
+    T2[two] = np.stack([p01, v2, p02], 1)[two]
+    a1 = np.linalg.norm(cross_normals(T1), axis=1)
+    a2 = np.linalg.norm(cross_normals(T2), axis=1)
+    second = rng.random((k, samples)) * np.maximum(a1 + a2, 1e-300)[:, None] >= a1[:, None]
+    b = sample_bary(k, samples, rng)
+    return np.where(second[..., None], points_at(T2, b), points_at(T1, b))
 
 
 def points_at(tri: np.ndarray, bary: np.ndarray) -> np.ndarray:

@@ -18,8 +18,10 @@ slot         (n,) i8       which child of its parent (0..3, see geometry.subdivi
 B            (n,3) f8      radiosity estimate (W/m^2), per channel
 Brange       (n,) f8       spread of the leaf radiosities below the element (after a solve)
 boost        (n,) f8       oracle weight for dim receivers (1 until a solve; see solve.py)
-rays_cast    (n,) f8       shadow rays cast from the element's points (as a source) ...
+rays_cast    (n,) f8       exposure probe rays cast from the element's points ...
 rays_inside  (n,) f8       ... and how many of them started inside a closed object
+probed       (n,) bool     the element's own probe rays were cast (else: its parent's
+                           estimate, as one pseudo-ray)
 ===========  ============  ================================================================
 
 Per-root attributes (``rho``, emitted radiosity ``Be`` = pi L_e, ``weight`` of the
@@ -27,18 +29,16 @@ refinement oracle) are looked up through ``root`` and cached per element.
 """
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 
-from .geometry import normals_areas, subdivide
+from .geometry import cosine_directions, normals_areas, points_at, sample_bary, subdivide
 
-_EXPOSURE_LOCK = threading.Lock()   # batches of shadow rays may run on worker threads
+PROBE_RAYS = 16   # exposure probe rays per element
 
 
 class Hierarchy:
     _FIELDS = ("tri", "normal", "centre", "area", "root", "parent", "first_child", "level",
-               "slot", "B", "Brange", "rho", "Be", "weight", "boost", "rays_cast", "rays_inside")
+               "slot", "B", "Brange", "rho", "Be", "weight", "boost", "rays_cast", "rays_inside", "probed")
 
     def __init__(self, root_tri: np.ndarray, rho: np.ndarray, Be: np.ndarray,
                  weight: np.ndarray):
@@ -59,6 +59,7 @@ class Hierarchy:
         self.Brange = np.zeros(r)
         self.rays_cast = np.zeros(r)
         self.rays_inside = np.zeros(r)
+        self.probed = np.zeros(r, bool)
         self.rho = rho.copy()
         self.Be = Be.copy()
         self.weight = weight.copy()
@@ -97,6 +98,7 @@ class Hierarchy:
             # children start from their parent's estimate, as one pseudo-ray
             "rays_cast": np.ones(4 * k),
             "rays_inside": 1.0 - self.exposure[rep],
+            "probed": np.zeros(4 * k, bool),
             "rho": self.rho[rep],
             "Be": self.Be[rep],
             "weight": self.weight[rep],
@@ -112,19 +114,48 @@ class Hierarchy:
     @property
     def exposure(self) -> np.ndarray:
         """(n,) the fraction of each element not inside a closed object (the floor under a
-        box standing on it), estimated from its shadow rays; 1 before any were cast."""
+        box standing on it), estimated by :meth:`probe_exposure`; 1 before any probe."""
         e = 1.0 - np.divide(self.rays_inside, self.rays_cast, out=np.zeros(self.n),
                             where=self.rays_cast > 0)
         return np.maximum(e, self.MIN_EXPOSURE)
 
-    def record_exposure(self, rows: np.ndarray, inside: np.ndarray) -> None:
-        """Count shadow rays cast from element rows (one entry per ray) and which of them
-        started inside a closed object."""
-        cast = np.bincount(rows, minlength=self.n)
-        inside = np.bincount(rows, inside.astype(float), minlength=self.n)
-        with _EXPOSURE_LOCK:
-            self.rays_cast += cast
-            self.rays_inside += inside
+    def probe_exposure(self, rows: np.ndarray, occ, rng: np.random.Generator) -> None:
+        """Estimate the exposure of the element rows not probed yet: :data:`PROBE_RAYS`
+        stratified points on each, a cosine-distributed ray from each; a point whose ray
+        first hits a back face is inside a closed object. (The shadow rays of the links
+        cannot tell: a ray from a box's side towards the floor under the box never leaves
+        the box, and the floor seen from there looked fully exposed.)"""
+        rows = np.unique(rows[~self.probed[rows]])
+        if len(rows) == 0:
+            return
+        K = PROBE_RAYS
+        pts = points_at(self.tri[rows], sample_bary(len(rows), K, rng)).reshape(-1, 3)
+        nrm = np.repeat(self.normal[rows], K, 0)
+        inside = occ.inside(pts, cosine_directions(nrm, rng), nrm).reshape(-1, K)
+        self.rays_cast[rows] = K
+        self.rays_inside[rows] = inside.sum(1)
+        self.probed[rows] = True
+
+    def set_exposure(self, rows: np.ndarray, exposed: np.ndarray, samples: int) -> None:
+        """The exposure of element rows from ``exposed`` (per row) of ``samples`` points
+        found outside every closed object, replacing their probes."""
+        self.rays_cast[rows] = samples
+        self.rays_inside[rows] = samples - exposed
+        self.probed[rows] = True
+
+    def pull_exposure(self) -> None:
+        """Every parent's exposure becomes the mean of its children's (equal areas), bottom
+        up: a source's radiosity is the area mean of its children's, so B / exposure --
+        what its exposed part radiates -- is then the same whether a link reaches the
+        parent or its children."""
+        e = self.exposure.copy()
+        for lev in self.levels()[::-1]:
+            par = lev[self.first_child[lev] >= 0]
+            if len(par):
+                e[par] = e[self.children(par)].mean(1)
+        inner = self.first_child >= 0
+        self.rays_cast[inner] = 1.0
+        self.rays_inside[inner] = 1.0 - e[inner]
 
     def levels(self) -> list[np.ndarray]:
         """Rows per level, level 0 first."""

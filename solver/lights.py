@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import orthonormal
 from .scene import AREA, DISK, ELLIPSE, POINT, RECTANGLE, SPOT, SUN, Lights
 
 POLYGON_SIDES = 16
@@ -91,13 +92,6 @@ def area_emitters(L: Lights) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.concatenate(tris), np.concatenate(rad), np.concatenate(owner)
 
 
-def _orthonormal(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    helper = np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-    a = np.cross(helper, d)
-    a /= np.linalg.norm(a, axis=1, keepdims=True)
-    return a, np.cross(d, a)
-
-
 def irradiance(L: Lights, li: np.ndarray, x: np.ndarray, n: np.ndarray,
                rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unshadowed irradiance at points x (N,3) with normals n (N,3) from lights li (N,).
@@ -133,7 +127,7 @@ def irradiance(L: Lights, li: np.ndarray, x: np.ndarray, n: np.ndarray,
             e[spot] *= (t * t * (3.0 - 2.0 * t))[:, None]
         E[pt] = e
         # jittered point on the light's disk facing the receiver (soft shadows)
-        a, b = _orthonormal(w)
+        a, b = orthonormal(w)
         rad = R * np.sqrt(rng.random(len(j)))
         phi = 2 * np.pi * rng.random(len(j))
         target[pt] = L.position[j] + (rad * np.cos(phi))[:, None] * a + \
@@ -144,7 +138,7 @@ def irradiance(L: Lights, li: np.ndarray, x: np.ndarray, n: np.ndarray,
         cos = np.maximum((to_sun * n[is_dir]).sum(1), 0.0)
         E[is_dir] = sun_irradiance(L)[j] * cos[:, None]
         # jitter within the sun's cone of angular diameter `angle`
-        a, b = _orthonormal(to_sun)
+        a, b = orthonormal(to_sun)
         half = 0.5 * L.angle[j]
         ct = 1.0 - rng.random(len(j)) * (1.0 - np.cos(half))
         st = np.sqrt(np.maximum(1.0 - ct * ct, 0.0))

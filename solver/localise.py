@@ -16,8 +16,14 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
    threshold ``tau`` merges; ``tau = detach_threshold * Phi`` with ``Phi`` the scene's
    emitted power and the threshold, unless the user sets one, the lazy-linking level
    ``link_eps``: light under it is what the hierarchical solve itself would ignore.
+   Each cluster keeps the lights that matter to it (:func:`relevant_lights`): the
+   brightest first, until those left out bring together at most ``link_eps`` of its
+   light — the tolerance lazy linking applies to every other source. A lamp three
+   offices away neither casts a footprint nor is linked in the cluster's solve (its
+   shadow of the cluster falls in the environment's solve, where the cluster occludes),
+   so a cluster's cost does not grow with the number of lights in the scene.
 3. **footprint** — :mod:`solver.footprint`: the extremal shadow footprint of each cluster's
-   box from every light vertex onto every receiving environment plane; clusters whose
+   box from the vertices of its lights onto every receiving environment plane; clusters whose
    boxes grown by their footprints overlap merge, to a fixpoint (merged boxes cast larger
    footprints).
 4. **detach** (§4.3.2) — :func:`solver.detach.cut` cuts the footprints out of the
@@ -87,8 +93,11 @@ from .lights import intensity, radiance, shape_area, sun_irradiance
 from .scene import CLUSTER, ENVIRONMENT, SUN, Lights, SolverScene
 from .settings import SolverSettings
 from .parallel import as_worker, in_worker
-from .solve import Reference, check_scene, scene_reference, solve
+from .final_gather import FinalGather
+from .hierarchy import Hierarchy
+from .solve import Reference, _bary3, _locate_csr, check_scene, scene_reference, solve
 from .surfaces import _locate_corners, _row_ids, connected_components, find_regions
+from .visibility import Occluders
 
 FIXED_EMITTERS = 32      # at most this many fixed emitters stand for a solved environment
 PROXY_GROWTH = 1e-2      # proxy boxes are grown by this fraction of their diagonal
@@ -180,13 +189,15 @@ def _proj_area(box_min: np.ndarray, box_max: np.ndarray, d: np.ndarray) -> np.nd
     return (np.abs(d) * faces).sum(-1)
 
 
-def assess(scene: SolverScene, box_min, box_max, area, rho) -> tuple[np.ndarray, np.ndarray]:
+def assess(scene: SolverScene, box_min, box_max, area, rho
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """BFA estimates (thesis §4.3), per cluster: received flux (k,) W from the lights (max
-    channel, unshadowed) and the (k, k) flux exchanged between clusters (i -> j)."""
+    channel, unshadowed), the (k, k) flux exchanged between clusters (i -> j), and the
+    (m, k) flux each light sends each cluster."""
     L = scene.lights
     k = len(box_min)
     c = 0.5 * (box_min + box_max)
-    recv = np.zeros(k)
+    per_light = np.zeros((len(L), k))
     if len(L):
         d = L.position[:, None, :] - c[None]                 # (m, k, 3)
         r2 = np.maximum((d * d).sum(-1), 1e-300)
@@ -198,7 +209,8 @@ def assess(scene: SolverScene, box_min, box_max, area, rho) -> tuple[np.ndarray,
         sun = L.kind == SUN
         E[sun] = sun_irradiance(L).max(1)[sun][:, None]
         u[sun] = -L.direction[sun][:, None]
-        recv = (E * _proj_area(box_min, box_max, u)).sum(0)
+        per_light = E * _proj_area(box_min, box_max, u)
+    recv = per_light.sum(0)
     B = rho * recv / np.maximum(area, 1e-300)
     d = c[None] - c[:, None]                                  # i -> j
     r2 = np.maximum((d * d).sum(-1), 1e-300)
@@ -208,7 +220,31 @@ def assess(scene: SolverScene, box_min, box_max, area, rho) -> tuple[np.ndarray,
     F = np.minimum(Aj / (np.pi * r2), 1.0)
     X = B[:, None] * Ai * F
     np.fill_diagonal(X, 0.0)
-    return recv, X
+    return recv, X, per_light
+
+
+def _kept_light(sp: "Split", k: int) -> float:
+    """The BFA estimate of the light cluster k's own lights send it (W)."""
+    return float(sp.per_light[sp.lights[:, k], k].sum())
+
+
+def relevant_lights(per_light: np.ndarray, tail: float) -> np.ndarray:
+    """(m, k) bool: the lights each cluster (column) keeps, from the flux each light sends
+    it (m, k): the brightest first, until the lights left out bring together at most
+    ``tail`` of the cluster's light. A cluster no light reaches keeps them all."""
+    m, k = per_light.shape
+    if m == 0 or k == 0:
+        return np.ones((m, k), bool)
+    order = np.argsort(-per_light, axis=0, kind="stable")
+    ranked = np.take_along_axis(per_light, order, 0)
+    total = ranked.sum(0)
+    left = total - np.cumsum(ranked, 0)       # what the lights after rank i bring
+    keep_ranked = np.ones((m, k), bool)
+    keep_ranked[1:] = left[:-1] > tail * total
+    keep_ranked |= ~(total > 0)[None]
+    keep = np.empty_like(keep_ranked)
+    np.put_along_axis(keep, order, keep_ranked, 0)
+    return keep
 
 
 # ---------------------------------------------------------------------------- the split
@@ -224,6 +260,8 @@ class Split:
     neighbours   list of (c) sorted lists: clusters whose box or footprints meet this one's
                  (each occludes in the other's solve; footprint overlaps go to the lower id)
     received     (c,) f8    light received (BFA estimate, W)
+    per_light    (m,c) f8   light each of the scene's lights sends each cluster (BFA, W)
+    lights       (m,c) bool the lights each cluster keeps (:func:`relevant_lights`)
     exchanged    (c,) f8    flux exchanged with the other clusters (W)
     merges       list of str, why clusters were merged
     tau          float      the detachment threshold used (W)
@@ -237,6 +275,8 @@ class Split:
     neighbours: list
     received: np.ndarray
     exchanged: np.ndarray
+    per_light: np.ndarray
+    lights: np.ndarray
     merges: list = field(default_factory=list)
     tau: float = 0.0
 
@@ -279,6 +319,7 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
     planes = _planes(tri, _groups(scene), recv_env)
     emitters = tri[(scene.emission.max(1) > 0) & ~_fixed(scene)]
     pts, dirs, p_own, d_own = light_vertices(scene.lights, emitters)
+    m = len(scene.lights)
     rate = settings.detach_threshold if settings.detach_threshold is not None \
         else settings.link_eps
     tau = rate * phi
@@ -286,14 +327,23 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
     for _ in range(MERGE_ROUNDS):
         k = int(label.max()) + 1 if (label >= 0).any() else 0
         lo, hi = _boxes(tri, label, k)
+        a_k = np.bincount(label[label >= 0], area[label >= 0], minlength=k)
+        rho_k = np.bincount(label[label >= 0], (scene.rho.max(1) * area)[label >= 0],
+                            minlength=k) / np.maximum(a_k, 1e-300)
+        received, X, per_light = (assess(scene, lo, hi, a_k, rho_k) if k else
+                                  (np.zeros(0), np.zeros((0, 0)), np.zeros((m, 0))))
+        keep = relevant_lights(per_light, settings.link_eps)
         fps = [[] for _ in range(k)]
         # each cluster is its box plus one flat box per footprint: two clusters interact
         # when any of these meet (one box around both would merge far too much)
         blo, bhi, owner = [lo], [hi], [np.arange(k)]
         for i in range(k):  # a loop over clusters and receiving planes, not triangles
+            # its lights' vertices, and every emitting triangle's
+            kp = (p_own >= m) | keep[np.minimum(p_own, m - 1), i] if m else p_own >= 0
+            kd = keep[d_own, i] if m else np.zeros(len(d_own), bool)
             for pi_, (origin, nrm, hull) in enumerate(planes):
-                poly = footprint_on_plane(lo[i], hi[i], pts, dirs, origin, nrm, hull,
-                                          p_own, d_own)
+                poly = footprint_on_plane(lo[i], hi[i], pts[kp], dirs[kd], origin, nrm,
+                                          hull, p_own[kp], d_own[kd])
                 if poly is not None and len(poly) >= 3:
                     fps[i].append((pi_, poly))
                     blo.append(poly.min(0)[None])
@@ -307,17 +357,14 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
         for i, j in zip(a[near], b[near]):  # pairs of clusters, few
             neigh[i].add(int(j))
             neigh[j].add(int(i))
-        a_k = np.bincount(label[label >= 0], area[label >= 0], minlength=k)
-        rho_k = np.bincount(label[label >= 0], (scene.rho.max(1) * area)[label >= 0],
-                            minlength=k) / np.maximum(a_k, 1e-300)
-        received, X = assess(scene, lo, hi, a_k, rho_k) if k else (np.zeros(0), np.zeros((0, 0)))
         exch = X + X.T
         # strong exchange: join each over-threshold cluster with its strongest partner
         strong = exch.max(1) > tau if k > 1 else np.zeros(k, bool)
         if not strong.any():
             return Split(env=env, label=label, box_min=lo, box_max=hi, footprints=fps,
                          neighbours=[sorted(x) for x in neigh], received=received,
-                         exchanged=exch.sum(1), merges=merges, tau=tau)
+                         exchanged=exch.sum(1), per_light=per_light, lights=keep,
+                         merges=merges, tau=tau)
         s_ = np.flatnonzero(strong)
         groups = connected_components(k, s_, exch[s_].argmax(1))
         merges.append(f"{len(s_)} cluster(s) exchange more than {tau:.3g} W with a "
@@ -370,6 +417,7 @@ class _Result:
     escape: np.ndarray
     node: dict
     fixed: object = None   # keep_rows (n,) bool -> its light as fixed emitters (plain solves)
+    solution: object = None  # the plain solve's solver.solve.Solution
 
 
 def _add(a: _Result, b: _Result, rows: int | None = None) -> _Result:
@@ -390,9 +438,11 @@ def _sum_flux(*fs) -> dict:
 
 
 def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarray,
-           name: str) -> _Result:
+           name: str, corners: np.ndarray | None = None) -> _Result:
     """One hierarchical solve; ``own`` (n,) the rows whose corners and flux it reports,
-    ``objects`` the rows whose escaping light it measures (for a shell proxy)."""
+    ``objects`` the rows whose escaping light it measures (for a shell proxy);
+    ``corners`` the rows whose corners are gathered into ``H`` (default ``own``; a LOD
+    stand-in's changed faces are not: its members are gathered at their own points)."""
     ctx.check()
     t0 = time.perf_counter()
     n = scene.n_triangles
@@ -406,7 +456,7 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
                 checks=False)
     ctx.solves += 1
     H = np.zeros((n, 3, 3))
-    rows = np.flatnonzero(own)
+    rows = np.flatnonzero(own if corners is None else corners)
     H[rows] = np.pi * sol.corner_values("IRRADIANCE", rows)
     flux = sol.flux(own) if own.any() else _sum_flux()
     esc = _escape(sol, objects) if objects.any() else np.zeros((6, 3))
@@ -422,7 +472,7 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
                 counts={k: rep["counts"][k] for k in ("roots", "elements", "links", "rays")},
                 capped=bool(rep["counts"].get("refinement_capped", False)))
     return _Result(H=H, evaluate=evaluate, flux=flux, escape=esc, node=node,
-                   fixed=lambda keep: _fixed_emitters(sol, keep))
+                   fixed=lambda keep: _fixed_emitters(sol, keep), solution=sol)
 
 
 def _escape(sol, objects: np.ndarray) -> np.ndarray:
@@ -649,7 +699,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     jobs = []
     for k in range(c):
         fixed = res_env.fixed(keep_for(k)) if ctx.settings.coupling else no_light
-        sub, sub_own, sub_obj, nm = cluster_scene(k, fixed, scene.lights, False)
+        sub, sub_own, sub_obj, nm = cluster_scene(k, fixed, scene.lights.take(sp.lights[:, k]), False)
         sub_env = cast = None
         if depth > 0:
             tops, stacked = _supports(sub, np.arange(nm))
@@ -673,14 +723,26 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                         "border or crease)"
                 else:
                     lod_info[k]["faces_after"] = standins[k].n_faces
-                    sub, sub_own, sub_obj, nm = cluster_scene(k, fixed, scene.lights, False)
-        jobs.append((sub, sub_env, cast, sub_own, sub_obj, f"{name}/{k}"))
+                    sub, sub_own, sub_obj, nm = cluster_scene(k, fixed, scene.lights.take(sp.lights[:, k]), False)
+        jobs.append((sub, sub_env, cast, sub_own, sub_obj, f"{name}/{k}", k))
+
+    def on_members(k, sub, sub_own, sub_obj, nm_):
+        """Cluster k's plain solve as a result on its full-resolution members (in its
+        worker: the projection and the members' gather are part of the cluster's solve)."""
+        si = standins[k]
+        if si is None:
+            return _plain(sub, ctx, sub_own, sub_obj, nm_)
+        corners = sub_own.copy()
+        if not si.interpolated:  # the stand-in's own corners are not needed
+            corners[:si.n_simplified] = False
+        res = _plain(sub, ctx, sub_own, sub_obj, nm_, corners)
+        return _on_full_mesh(res, si, scene.occluder[members[k]], ctx)
 
     def run(job):
-        sub, sub_env, cast, sub_own, sub_obj, nm_ = job
+        sub, sub_env, cast, sub_own, sub_obj, nm_, k = job
         if sub_env is not None:
             return _solve_level(sub, sub_env, depth - 1, ctx, nm_, cast)
-        return _plain(sub, ctx, sub_own, sub_obj, nm_)
+        return on_members(k, sub, sub_own, sub_obj, nm_)
 
     results = _map(ctx, run, jobs)
 
@@ -713,13 +775,10 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                 break
             djobs = [cluster_scene(k, d_env.fixed(keep_for(k)), Lights.empty(), True)
                      for k in range(c)]
-            new = _map(ctx, lambda j: _plain(j[0], ctx, j[1], j[2], f"{name}/coupling"),
-                       djobs)
+            new = _map(ctx, lambda kj: on_members(kj[0], *kj[1][:3], f"{name}/coupling"),
+                       list(enumerate(djobs)))
             results = [_add(a, b) for a, b in zip(results, new)]
             rounds[-1]["clusters_W"] = float(sum(r.flux["incident"].max() for r in new))
-
-    # the full-resolution members of a cluster solved on its stand-in: projected onto it
-    results = [r if si is None else _on_full_mesh(r, si) for r, si in zip(results, standins)]
 
     # 4. reintegrate: every corner from the part that owns it
     env_eval = env_total.evaluate
@@ -771,6 +830,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                 detach_seconds=t_detach, threshold_W=sp.tau, merges=sp.merges,
                 coupling=rounds, environment=res_env.node,
                 clusters=[dict(r.node, received_W=float(sp.received[k]),
+                               lights=int(sp.lights[:, k].sum()),
+                               lights_left_out_W=float(sp.received[k] - _kept_light(sp, k)),
                                exchanged_W=float(sp.exchanged[k]),
                                escaped_W=r.escape.sum(0).tolist(),
                                box=[sp.box_min[k].tolist(), sp.box_max[k].tolist()],
@@ -783,38 +844,135 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                    escape=res_env.escape + sum(r.escape for r in results), node=node)
 
 
-def _on_full_mesh(r: _Result, si) -> _Result:
+def _on_full_mesh(r: _Result, si, occluder: np.ndarray, ctx: _Context) -> _Result:
     """A cluster solved on its LOD stand-in ``si`` as a result on its full-resolution
-    members. A point of a simplified member is projected onto the stand-in and gathered
-    there — or, when the stand-in has at most 1/:data:`lod.INTERPOLATE_RATIO` of the
-    members' faces (a heavy object), takes the linear interpolation of the gather at the
-    corners of the stand-in face it lands on: one gather per stand-in corner, not per
-    full-resolution corner, keeps a heavy object's cost independent of its triangle count
-    (on mildly simplified clusters, the office plants' leaves, interpolating across a
-    stand-in face was measured far less accurate). Kept members (emitters, keep-detail)
-    are gathered at their own points. Rows past the members (its footprint pieces) follow
-    the stand-in in the sub-scene, unchanged. ``H`` is the result at every member corner."""
+    members (``occluder`` (n,) bool: which of them block light). A point of a member is
+    projected onto the stand-in (:meth:`lod.StandIn.project`), and then:
+
+    - a member that is a stand-in row itself (kept, or a face the simplifier left as it
+      was) is evaluated there, as the sub-solve evaluates its own rows;
+    - a point of another member is gathered at the full-resolution point itself, with its
+      own face's normal, through the links of the stand-in leaf its projection lands in
+      (:func:`_full_resolution_gather`): the stand-in carries the solve (its elements'
+      radiosity, the links' structure), the user's mesh the final gather -- the light a
+      point receives depends on its normal at every resolution, and a stand-in face
+      differs from the faces it replaces by up to tens of degrees (measured on the office
+      plants' leaves: the per-vertex error grew from the solver's seed noise at under 5
+      degrees to 30-45 % over 10 degrees when the gather took the stand-in face's normal);
+    - but when the stand-in has at most 1/:data:`lod.INTERPOLATE_RATIO` of the members'
+      faces (a heavy object), a point takes the linear interpolation of the sub-solve's
+      gather at the corners of the stand-in face it lands on: one gather per stand-in
+      corner, not per full-resolution corner, keeps a heavy object's cost independent of
+      its triangle count.
+
+    Rows past the members (its footprint pieces) follow the stand-in in the sub-scene,
+    unchanged. ``H`` is the result at every member corner."""
     n, s = len(si.full_tri), si.n_simplified
     corner_H = r.H[:s]  # (s,3,3) the sub-solve's gather at the simplified faces' corners
-    interpolate = n >= lod.INTERPOLATE_RATIO * si.n_faces
+    interpolate = si.interpolated
+    full = None
+    if not interpolate and r.solution is not None:
+        sub = r.solution.scene
+        nf = si.n_faces            # the stand-in's rows come first in the sub-scene
+        rest = np.flatnonzero(sub.occluder[nf:] & ~r.solution.degenerate[nf:]) + nf
+        full = Occluders(np.concatenate([si.full_tri[occluder], sub.triangles[rest]]))
 
-    def evaluate(rows, bary):
+    def evaluate(rows, bary, projected=None):
         rows = np.asarray(rows, np.int64)
         bary = np.asarray(bary, float)
-        sr, sb = rows - n + si.n_faces, bary.copy()
         m = rows < n
-        sr[m], sb[m] = si.project(rows[m], bary[m])
+        if projected is None:
+            sr, sb = rows - n + si.n_faces, bary.copy()
+            sr[m], sb[m] = si.project(rows[m], bary[m])
+        else:  # every member corner, projected once per stand-in
+            sr, sb = projected
         out = np.zeros((len(rows), 3))
         simp = m & (sr < s) & interpolate
+        proj = np.zeros(len(rows), bool)
+        if full is not None:
+            proj[m] = si.kept_row[rows[m]] < 0
         if simp.any():
             out[simp] = np.einsum("kc,kcx->kx", sb[simp], corner_H[sr[simp]])
-        if (~simp).any():
-            out[~simp] = r.evaluate(sr[~simp], sb[~simp])
+        if proj.any():
+            out[proj] = _full_resolution_gather(
+                r, full, si.full_tri[rows[proj]], bary[proj], sr[proj], sb[proj], ctx)
+        rest_ = ~simp & ~proj
+        if rest_.any():
+            out[rest_] = r.evaluate(sr[rest_], sb[rest_])
         return out
 
-    H = evaluate(np.repeat(np.arange(n), 3), np.tile(np.eye(3), (n, 1))).reshape(n, 3, 3)
-    return _Result(H=H, evaluate=evaluate, flux=r.flux, escape=r.escape, node=r.node,
-                   fixed=r.fixed)
+    H = evaluate(np.repeat(np.arange(n), 3), np.tile(np.eye(3), (n, 1)),
+                 si.corner_projection).reshape(n, 3, 3)
+    return _Result(H=H, evaluate=lambda rows, bary: evaluate(rows, bary), flux=r.flux,
+                   escape=r.escape, node=r.node, fixed=r.fixed)
+
+
+def _full_resolution_gather(r: _Result, occ: Occluders, tri: np.ndarray, bary: np.ndarray,
+                            s_row: np.ndarray, s_bary: np.ndarray, ctx: _Context
+                            ) -> np.ndarray:
+    """Irradiance (k,3) at points of full-resolution triangles ``tri`` (k,3,3),
+    barycentric ``bary`` (k,3), each gathered with its triangle's normal through the link
+    path of the leaf of ``r``'s sub-solve that holds its projection (sub-scene row
+    ``s_row`` (k,), barycentric ``s_bary`` (k,3)), against the occluders ``occ`` (the
+    sub-scene's with the full-resolution members in place of the stand-in).
+
+    Each point becomes an extra element below its leaf (a copy of the hierarchy with k
+    childless rows appended: the point's triangle, normal and centre, the leaf as
+    parent), so that :class:`~solver.final_gather.FinalGather` collects the leaf's and
+    its ancestors' links at the point, as it does for an output point of the stand-in."""
+    t0 = time.perf_counter()
+    sol = r.solution
+    H = sol.hierarchy
+    x = np.einsum("kc,kcx->kx", s_bary, sol.scene.triangles[s_row])
+    root, rb = _locate_in_roots(sol, s_row, x)
+    leaf = sol.gather.leaf_of(root, rb)
+    k = len(tri)
+    nrm, area = normals_areas(tri)
+    H2 = object.__new__(Hierarchy)
+    H2.__dict__.update(H.__dict__)
+    extra = dict(tri=tri, normal=nrm, centre=tri.mean(1), area=area, parent=leaf,
+                 first_child=np.full(k, -1, np.int64), level=H.level[leaf] + 1)
+    for f in Hierarchy._FIELDS:   # the rest as the leaf's (never read: points are no source)
+        v = extra[f] if f in extra else getattr(H, f)[leaf]
+        setattr(H2, f, np.concatenate([getattr(H, f), v]))
+    H2.n = H.n + k
+    st = ctx.settings
+    rays0 = occ.rays
+    g = FinalGather(H2, sol.links, sol.scene.lights, occ, st.shadow_rays, st.light_samples,
+                    st.seed, threads=max(1, int(st.threads)))
+    E = g.irradiance(H.n + np.arange(k), bary)
+    phases, counts = sol.report["phases"], sol.report["counts"]
+    phases["evaluate"] = phases.get("evaluate", 0.0) + time.perf_counter() - t0
+    counts["evaluated_points"] = counts.get("evaluated_points", 0) + k
+    counts["rays"] += occ.rays - rays0
+    if "counts" in r.node:
+        r.node["counts"]["rays"] += occ.rays - rays0
+    return E
+
+
+def _locate_in_roots(sol, s_row: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The root of ``sol`` that holds each point ``x`` (k,3) of sub-scene rows ``s_row``
+    (k,), and the point's barycentric coordinates in it (as
+    :meth:`solver.solve.Solution.evaluate` locates a point)."""
+    H = sol.hierarchy
+    cand = sol.corner_root[s_row]
+    best_r = cand[:, 0].copy()
+    best_b = np.full((len(x), 3), np.nan)
+    best_s = np.full(len(x), -np.inf)
+    for j in range(3):
+        bb = _bary3(x, H.tri[cand[:, j]])
+        sc = bb.min(1)
+        better = sc > best_s
+        best_s[better], best_r[better], best_b[better] = sc[better], cand[better, j], bb[better]
+    miss = best_s < -1e-6
+    if miss.any():   # the point lies in a root none of the row's corners is in
+        reg = sol.root_region[best_r[miss]]
+        by_region = np.argsort(sol.root_region, kind="stable")
+        lo = np.searchsorted(sol.root_region[by_region], reg, side="left")
+        hi = np.searchsorted(sol.root_region[by_region], reg, side="right")
+        best_r[miss], best_b[miss] = _locate_csr(x[miss], H.tri, by_region, lo, hi - lo)
+    best_b = np.clip(best_b, 0, 1)
+    return best_r, best_b / best_b.sum(1, keepdims=True)
 
 
 def _locate_points(x: np.ndarray, region: np.ndarray, pc) -> tuple[np.ndarray, np.ndarray]:

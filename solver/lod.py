@@ -6,11 +6,13 @@ simplified copy of the cluster's surfaces that its own sub-solve uses as receive
 inside that sub-solve only, occluder) geometry. Everything else keeps the full-resolution
 triangles — the environment's solve and the neighbouring clusters see the real geometry as
 occluders, so shadows stay exact — and the solution is carried back to every point of the
-full-resolution mesh by projection onto the stand-in (:meth:`StandIn.project`): a point
-of a simplified row takes the stand-in's solution where it lands: the final gather at
-that point of the stand-in, or — for a stand-in :data:`INTERPOLATE_RATIO` times coarser
-than the cluster, a heavy object — the interpolated gather at the corners of the stand-in
-face it lands on (:func:`solver.localise._on_full_mesh`).
+full-resolution mesh by projection onto the stand-in (:meth:`StandIn.project`; a face the
+simplifier left as it was is its own stand-in row): a point of a changed row is gathered
+at the full-resolution point itself, with its own face's normal and the full-resolution
+cluster as occluder, through the links of the stand-in leaf it projects into — or, for a
+stand-in :data:`INTERPOLATE_RATIO` times coarser than the cluster (a heavy object), takes
+the interpolated gather at the corners of the stand-in face it lands on
+(:func:`solver.localise._on_full_mesh`).
 
 Target face counts (:func:`plan`), per cluster ``k`` with ``F_k`` simplifiable faces of
 total area ``A_k``:
@@ -56,7 +58,9 @@ field          shape/dtype  meaning
 tri            (m,3,3) f8   stand-in triangles: the ``s`` simplified faces, then the kept
                             input rows in input order (``m = s + kept``)
 source         (m,) i8      local row each stand-in triangle takes its attributes from
-kept_row       (n,) i8      stand-in row of a kept local row (-1: the row was simplified)
+kept_row       (n,) i8      the stand-in row that is the local row itself, corners in its
+                            order: a kept row, or a face the simplifier left as it was (its
+                            three vertices unmoved and still joined); -1: projected
 corner_vert    (n,3) i8     simplifier input vertex of each corner (-1: kept row)
 vert_out       (V,) i8      output vertex (of the simplified faces) each input vertex
                             ended in (its collapse chain's survivor)
@@ -69,6 +73,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -83,6 +88,7 @@ RESOLVE = 4.0        # faces kept per minimum element area (the resolution ceili
 AGGRESSIVENESS = 7.0  # fast_simplification's default
 PAIR_BATCH = 1 << 20  # (point, candidate face) pairs per projection step
 INTERPOLATE_RATIO = 8  # a stand-in this many times coarser is interpolated, not gathered per point
+TIE_REL = 1e-9        # faces this close (relative) to a point's closest distance are tied
 
 _LOCK = threading.Lock()
 
@@ -182,61 +188,105 @@ class StandIn:
     def n_faces(self) -> int:
         return len(self.tri)
 
+    @property
+    def interpolated(self) -> bool:
+        """At most 1/:data:`INTERPOLATE_RATIO` of the cluster's faces (a heavy object): its
+        full-resolution points interpolate the gather at the stand-in's corners
+        (:func:`solver.localise._on_full_mesh`)."""
+        return len(self.full_tri) >= INTERPOLATE_RATIO * self.n_faces
+
+    @cached_property
+    def face_normal(self) -> np.ndarray:
+        """(m,3) unit normals of the stand-in triangles."""
+        return normals_areas(self.tri)[0]
+
+    @cached_property
+    def corner_projection(self) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`project` of every corner of the full-resolution rows, rows in order
+        ((3n,) stand-in rows, (3n,3) barycentric): computed once, for the cluster's solve
+        and each coupling round."""
+        n = len(self.full_tri)
+        return self.project(np.repeat(np.arange(n), 3), np.tile(np.eye(3), (n, 1)))
+
     def project(self, local_rows: np.ndarray, bary: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
         """Points (local row (k,), barycentric (k,3)) of the full-resolution mesh onto the
-        stand-in: (stand-in row (k,), barycentric (k,3)). A kept row is itself; a point of
-        a simplified row goes to the closest point of the simplified faces around the
-        survivors of its three corners (its own patch, by construction: patches share no
-        vertex)."""
+        stand-in: (stand-in row (k,), barycentric (k,3)). A row with a stand-in row of its
+        own (``kept_row``: kept, or a face the simplifier left as it was) is itself; a point
+        of another simplified row goes to the closest point of the simplified faces around
+        the survivors of its three corners (its own patch, by construction: patches share no
+        vertex). Where several faces are closest -- the point is on a stand-in vertex or
+        edge -- it takes the one whose normal is nearest its own row's: the full-resolution
+        corners of a vertex are evaluated each with (about) its own face's normal, as
+        without LOD, not all with the first face around the vertex."""
         local_rows = np.asarray(local_rows, np.int64)
         bary = np.asarray(bary, float)
         out_r = self.kept_row[local_rows].copy()
         out_b = bary.copy()
         sim = out_r < 0
-        # a corner is projected once per input vertex (its survivor's ring), so that every
-        # corner of a vertex lands on the same stand-in point and is evaluated once
+        # a corner's distances are computed once per input vertex (its survivor's ring);
+        # only the choice among equally close faces is made per corner
         corner = sim & (bary.max(1) == 1.0)
         m = np.flatnonzero(corner)
         if len(m):
             v = self.corner_vert[local_rows[m], bary[m].argmax(1)]
             uv, inv = np.unique(v, return_inverse=True)
-            f, b = self._nearest(self.vert_pos[uv], self.vert_out[uv][:, None])
-            out_r[m], out_b[m] = f[inv], b[inv]
+            out_r[m], out_b[m] = self._nearest(self.vert_pos[uv], self.vert_out[uv][:, None],
+                                               self._row_normal(local_rows[m]), inv.ravel())
         m = np.flatnonzero(sim & ~corner)
         if len(m):
             p = np.einsum("kc,kcx->kx", bary[m], self.full_tri[local_rows[m]])
             out_r[m], out_b[m] = self._nearest(
-                p, self.vert_out[self.corner_vert[local_rows[m]]])
+                p, self.vert_out[self.corner_vert[local_rows[m]]],
+                self._row_normal(local_rows[m]), np.arange(len(m)))
         return out_r, out_b
 
-    def _nearest(self, p: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _row_normal(self, local_rows: np.ndarray) -> np.ndarray:
+        return normals_areas(self.full_tri[local_rows])[0]
+
+    def _nearest(self, p: np.ndarray, w: np.ndarray, nrm: np.ndarray, owner: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
         """Closest points to ``p`` (k,3) on the simplified faces around output vertices
-        ``w`` (k,j): (face (k,), barycentric (k,3)); the first closest face wins ties."""
-        m = np.arange(len(p))
+        ``w`` (k,j), for queries (c) at point ``owner`` (c,) with normal ``nrm`` (c,3):
+        (face (c,), barycentric (c,3)). Of the faces within :data:`TIE_REL` of a point's
+        closest distance, each query takes the one whose normal is nearest its own (then
+        the lowest face)."""
+        k = len(p)
         cnt = (self.ring_start[w + 1] - self.ring_start[w])           # (k,j)
         tot = cnt.sum(1)
-        # candidate faces per point: the rings of its three corners' survivors, as CSR
-        who = np.repeat(np.arange(len(m)), tot)
+        # candidate faces per point: the rings of its corners' survivors, as CSR (sorted
+        # by point)
+        who = np.repeat(np.arange(k), tot)
         starts = np.repeat(self.ring_start[w].ravel(), cnt.ravel())
         off = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt.ravel()) - cnt.ravel(),
                                                     cnt.ravel())
         cand = self.ring[starts + off]
-        best_d = np.full(len(m), np.inf)
-        best_f = np.zeros(len(m), np.int64)
-        best_b = np.zeros((len(m), 3))
+        d = np.empty(len(cand))
         for s in range(0, len(cand), PAIR_BATCH):
             wh, cf = who[s:s + PAIR_BATCH], cand[s:s + PAIR_BATCH]
-            b, q = closest_point(p[wh], self.tri[cf])
-            d = ((q - p[wh]) ** 2).sum(1)
-            # per point, the closest candidate of this batch (lexsort: point, distance, face)
-            o = np.lexsort((cf, d, wh))
-            first = np.r_[True, wh[o][1:] != wh[o][:-1]]
-            i = o[first]
-            better = d[i] < best_d[wh[i]]
-            j = wh[i][better]
-            best_d[j], best_f[j], best_b[j] = d[i][better], cf[i][better], b[i][better]
-        return best_f, best_b
+            _, q = closest_point(p[wh], self.tri[cf])
+            d[s:s + PAIR_BATCH] = ((q - p[wh]) ** 2).sum(1)
+        best = np.full(k, np.inf)
+        has = tot > 0
+        if len(cand):
+            best[has] = np.minimum.reduceat(d, (np.cumsum(tot) - tot)[has])
+        tol = (TIE_REL * float(np.linalg.norm(np.ptp(self.vert_pos, axis=0)))) ** 2
+        tie = d <= best[who] * (1 + TIE_REL) + tol
+        tw, tf = who[tie], cand[tie]
+        tb, _ = closest_point(p[tw], self.tri[tf])
+        # per query, its point's tied faces
+        tcnt = np.bincount(tw, minlength=k)
+        qc = tcnt[owner]
+        qq = np.repeat(np.arange(len(owner)), qc)
+        ti = np.repeat((np.cumsum(tcnt) - tcnt)[owner], qc) + (
+            np.arange(int(qc.sum())) - np.repeat(np.cumsum(qc) - qc, qc))
+        score = (self.face_normal[tf[ti]] * nrm[qq]).sum(1)
+        o = np.lexsort((tf[ti], -score, qq))
+        first = o[np.r_[True, qq[o][1:] != qq[o][:-1]]] if len(o) else o
+        out_f = np.zeros(len(owner), np.int64)
+        out_b = np.full((len(owner), 3), 1.0 / 3.0)
+        out_f[qq[first]], out_b[qq[first]] = tf[ti[first]], tb[ti[first]]
+        return out_f, out_b
 
 
 def closest_point(p: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -303,7 +353,8 @@ def simplify(tri: np.ndarray, group: np.ndarray, target: int) -> StandIn | None:
     """Stand-in for a cluster's simplifiable triangles ``tri`` (s,3,3) of parts ``group``
     (s,): at most about ``target`` faces (fewer interior vertices, fewer removed), or None
     when nothing can be removed (no patch has an interior vertex). The returned StandIn
-    covers exactly these rows (all simplified; the caller adds kept rows)."""
+    covers exactly these rows (all through the simplifier, ``kept_row`` the faces it left
+    as they were; the caller adds kept rows)."""
     import fast_simplification
 
     s = len(tri)
@@ -342,15 +393,49 @@ def simplify(tri: np.ndarray, group: np.ndarray, target: int) -> StandIn | None:
             survivors, np.flatnonzero(border))], pts[border]):
         return None  # isolated survivors: the output cannot be mapped back safely
     vert_out = np.searchsorted(survivors, parent)
-    ftri = out_pts[out_faces]
     # a face's attributes: those of an input row of its patch (a corner's row)
     first_row = np.full(nv, -1, np.int64)
     first_row[local.ravel()[::-1]] = np.repeat(np.arange(s), 3)[::-1]
     src_row = _face_source(out_faces[:, 0], survivors, first_row)
+    # faces the simplifier left as they were are their rows' own stand-in rows: corners
+    # in the rows' order, attributes from the rows
+    same = _unchanged(local, parent, vert_out, out_faces, out_pts, pts)
+    rows = np.flatnonzero(same >= 0)
+    out_faces[same[rows]] = vert_out[local[rows]]
+    src_row[same[rows]] = rows
+    ftri = out_pts[out_faces]
     ring_start, ring = _rings(out_faces, len(out_pts))
-    return StandIn(tri=ftri, source=src_row, kept_row=np.full(s, -1, np.int64),
+    return StandIn(tri=ftri, source=src_row, kept_row=same,
                    corner_vert=local, vert_out=vert_out, ring_start=ring_start, ring=ring,
                    full_tri=tri, vert_pos=pts, n_simplified=len(out_faces))
+
+
+def _unchanged(local: np.ndarray, parent: np.ndarray, vert_out: np.ndarray,
+               out_faces: np.ndarray, out_pts: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """(s,) i8: for each input face (``local`` (s,3) vertex ids), the output face that is
+    the same triangle -- its three vertices survived unmoved and an output face joins
+    them, wound the same way -- or -1. One input face per output face (a duplicated input
+    face's copies are projected)."""
+    out = np.full(len(local), -1, np.int64)
+    still = (parent == np.arange(len(parent))) & (out_pts[vert_out] == pts).all(1)
+    cand = np.flatnonzero(still[local].all(1))
+    if len(cand) == 0 or len(out_faces) == 0:
+        return out
+
+    def cyclic(f):  # each face's vertex cycle from its smallest vertex: one key per winding
+        r = (f.argmin(1)[:, None] + np.arange(3)) % 3
+        return np.take_along_axis(f, r, 1)
+
+    ids = _row_ids(np.concatenate([cyclic(out_faces), cyclic(vert_out[local[cand]])]))
+    io, ii = ids[:len(out_faces)], ids[len(out_faces):]
+    face_of = np.full(int(ids.max()) + 1, -1, np.int64)
+    face_of[io[::-1]] = np.arange(len(out_faces))[::-1]
+    f = face_of[ii]
+    hit = f >= 0
+    _, first = np.unique(f[hit], return_index=True)   # the first input face per output face
+    keep = np.flatnonzero(hit)[first]
+    out[cand[keep]] = f[keep]
+    return out
 
 
 def _rings(faces: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
@@ -397,6 +482,7 @@ def stand_in(scene, rows: np.ndarray, group: np.ndarray, target: Target) -> Stan
     n = len(rows)
     s = si.n_simplified
     kept_row = np.full(n, -1, np.int64)
+    kept_row[sel] = si.kept_row
     kept_row[kept] = s + np.arange(len(kept))
     corner_vert = np.full((n, 3), -1, np.int64)
     corner_vert[sel] = si.corner_vert

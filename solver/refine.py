@@ -201,6 +201,7 @@ class Refiner:
             i = np.flatnonzero(sel)
             jobs += [(i[s:s + PIECE], K) for s in range(0, len(i), PIECE)]
         seeds = self.rng.integers(1 << 62, size=len(jobs))
+        H.probe_exposure(q, self.occ, self.rng)   # here, on the calling thread: it writes H
 
         def piece(job):
             (i, K), seed = job
@@ -264,7 +265,7 @@ class Refiner:
 
 
 def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray,
-                      nx: np.ndarray, y: np.ndarray, traced: np.ndarray, record: bool = True
+                      nx: np.ndarray, y: np.ndarray, traced: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:
     """Shadow rays for K point pairs per row, as links and the final gather use them.
 
@@ -272,21 +273,15 @@ def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray
     traced (k,K) which samples to trace (the others count as not visible).
     Returns (vis (k,K) in {0, 1}, front (k,) how many source points lie in front of the
     receiver point's plane). The visibility of a pair is ``sum(vis) / front``: source points
-    behind the receiver's plane (clipped away by the form factor) do not dilute it, and a
-    source point enclosed by a closed object (found by its ray leaving through a back face)
-    counts as blocked while its element's exposed fraction is recorded, so that the
-    element's radiosity is spread over its exposed part only (see Hierarchy.exposure)."""
-    vis = np.zeros(x.shape[:2])
-    rows = np.nonzero(traced)[0]
-    # only a recording caller needs to tell enclosed points (NaN) from blocked ones (0)
-    v = occ.segments_visible(x[traced], y[traced], nx[rows], H.normal[q][rows],
-                             enclosed_b=record)
-    enclosed = np.isnan(v)
-    vis[traced] = np.where(enclosed, 0.0, v)
-    if record:  # the final gather reads the exposure the solve used, it does not change it
-        H.record_exposure(q[rows], enclosed)
+    behind the receiver's plane (clipped away by the form factor) are not traced and do
+    not dilute it. A source point inside a closed object is blocked by it, and the
+    element's radiosity is spread over its exposed part only (Hierarchy.exposure, from
+    its own probe rays), so the two agree."""
     in_front = np.einsum("kjx,kx->kj", y - x, nx) > 0
-    vis[~in_front] = 0.0
+    go = traced & in_front
+    vis = np.zeros(x.shape[:2])
+    rows = np.nonzero(go)[0]
+    vis[go] = occ.segments_visible(x[go], y[go], nx[rows], H.normal[q][rows])
     return vis, np.maximum(in_front.sum(1), 1)
 
 

@@ -1,8 +1,11 @@
 """The hierarchical radiosity solve of one scene: prepare, link, solve, re-refine.
 
-Roots are the prepared surfaces of the scene (see :mod:`solver.surfaces`) followed by
-virtual emitters that do not block light and are not baked: the area lights and the back
-faces of two-sided emissive triangles. Pass 0 links every receiver root with every emitter
+Roots are the prepared surfaces of the scene's receivers and emitters (see
+:mod:`solver.surfaces`) followed by virtual emitters that do not block light and are not
+baked: the area lights and the back faces of two-sided emissive triangles. Triangles that
+only block light (no reflectance, not baked, no emission: a localised sub-scene's occluder
+copies) are embree occluders and nothing else — no root, no element, corner_root -1, zero
+when evaluated. Pass 0 links every receiver root with every emitter
 (lazy linking: only bright sources are linked, thesis §3.4) and refines the analytic lights;
 each multigrid pass (§3.6) re-refines the links against the solved B and links the roots
 that have become bright sources since.
@@ -16,17 +19,19 @@ import numpy as np
 
 from .errors import SolverError
 from .final_gather import FinalGather
-from .geometry import barycentric, normals_areas, point_keys
+from .geometry import (barycentric, cosine_directions, normals_areas, point_keys, points_at,
+                       sample_bary)
 from .gather import solve_system
 from .hierarchy import Hierarchy
 from .lights import area_emitters, power
 from .refine import Cancellation, Links, Refiner
 from .scene import AREA, SolverScene
 from .settings import SolverSettings
-from .surfaces import _row_ids, prepare
+from .surfaces import DEGENERATE_REL_AREA, _row_ids, prepare
 from .visibility import Occluders
 
 PLANE_TOL = 1e-9  # of the scene's extent
+PARTLY_ENCLOSED_POINTS = 16  # gather points of a leaf partly inside a closed object
 DIM_FLOOR = 0.2       # receivers darker than this fraction of B_ref refine as if this bright
 LAZY_LINK_PASSES = 6  # extra passes that only link newly bright sources
 
@@ -60,9 +65,9 @@ class Solution:
     Ht: np.ndarray          # (n,3) total irradiance per element (valid on leaves)
     gather: FinalGather
     links: Links             # the solve's links (receiver, source, F with visibility)
-    corner_root: np.ndarray
-    corner_bary: np.ndarray
-    degenerate: np.ndarray
+    corner_root: np.ndarray  # (n,3) root of every input corner (-1: the row has no root)
+    corner_bary: np.ndarray  # (n,3,3) its barycentric coordinates there
+    degenerate: np.ndarray   # (n,) zero-area input triangles (they have no root)
     root_rho: np.ndarray
     root_Le: np.ndarray
     root_region: np.ndarray
@@ -79,10 +84,11 @@ class Solution:
     def corner_values(self, output: str = "IRRADIANCE",
                       triangles: np.ndarray | None = None) -> np.ndarray:
         """(k, 3, 3): E/pi ('IRRADIANCE') or rho E/pi + L_e ('RADIANCE') at every corner of
-        the given input triangles (indices; all when None), zero on degenerate triangles."""
+        the given input triangles (indices; all when None), zero on the triangles without a
+        root (degenerate, or only occluding: see :func:`solve`)."""
         tri = (np.arange(self.scene.n_triangles) if triangles is None
                else np.asarray(triangles, dtype=np.int64))
-        ok = ~self.degenerate[tri]
+        ok = self.corner_root[tri, 0] >= 0
         out = np.zeros((len(tri), 3, 3))
         root = self.corner_root[tri[ok]].ravel()
         H = self.irradiance(root, self.corner_bary[tri[ok]].reshape(-1, 3))
@@ -118,7 +124,7 @@ class Solution:
         leaves = H.leaves
         root_sel = np.ones(len(self.root_rho), bool)
         if triangles is not None:
-            sel = np.asarray(triangles) & ~self.degenerate
+            sel = np.asarray(triangles) & (self.corner_root[:, 0] >= 0)
             regions = np.unique(self.root_region[self.corner_root[sel]])
             root_sel = np.isin(self.root_region, regions)
         leaves = leaves[root_sel[H.root[leaves]]]
@@ -133,11 +139,12 @@ class Solution:
                  output: str = "IRRADIANCE") -> np.ndarray:
         """Values (k,3) at points of input triangles: tri_index (k,), barycentric (k,3)
         in the input triangle. Each point is mapped to its root through the corner map
-        (an input triangle lies in one planar region; the point is located in its roots)."""
+        (an input triangle lies in one planar region; the point is located in its roots);
+        zero on the triangles without a root."""
         tri_index = np.asarray(tri_index, dtype=np.int64)
         bary = np.asarray(bary, dtype=float)
         out = np.zeros((len(tri_index), 3))
-        ok = ~self.degenerate[tri_index]
+        ok = self.corner_root[tri_index, 0] >= 0
         t, b = tri_index[ok], bary[ok]
         pts = np.einsum("kc,kcx->kx", b, self.scene.triangles[t])
         # candidate roots: those holding the triangle's corners; choose the best-containing
@@ -269,21 +276,56 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     it sees, so their exact form factors sum to what the point sees (1 in a closed room)
     and the leaves' radiosity balances. The weights are computed once (they do not depend
     on B); the iteration is :func:`gather.solve_system` with one link per (leaf, source)
-    pair received at the leaf. Returns (Ht, iterations, residual)."""
+    pair received at the leaf.
+
+    Every leaf is probed for its exposure first (:meth:`Hierarchy.probe_exposure`). A leaf
+    wholly inside a closed object gathers nothing; one partly inside (a floor leaf under
+    a box's edge) gathers instead at the ones of
+    :data:`PARTLY_ENCLOSED_POINTS` stratified points that a probe ray finds outside, each
+    with weight 1 / PARTLY_ENCLOSED_POINTS, and its exposure becomes the fraction found
+    outside: its radiosity is then the exposure times the exposed part's, and B / exposure
+    (what the part others see radiates) exactly the exposed part's, from one set of
+    points. Its centre alone would be wholly inside (no light) or outside (the exposed
+    light over the whole leaf), and separate estimates of B and of the exposure divide
+    one's noise by the other: the contact lines' flicker. The parents' exposures are then
+    pulled up from their children's (:meth:`Hierarchy.pull_exposure`).
+    Returns (Ht, iterations, residual)."""
     leaves = H.leaves
-    root = H.root[leaves]
+    rng = np.random.default_rng((settings.seed, 7933))
+    H.probe_exposure(leaves, gather.occ, rng)
+    inside = H.rays_inside[leaves]
+    part = (inside > 0) & (inside < H.rays_cast[leaves])
+    M = PARTLY_ENCLOSED_POINTS
+    n_pts = np.where(part, M, np.where(inside > 0, 0, 1))
+    owner = np.repeat(np.arange(len(leaves)), n_pts)
+    x = H.centre[leaves][owner]
+    if part.any():
+        sel = part[owner]
+        x[sel] = points_at(H.tri[leaves[part]], sample_bary(int(part.sum()), M, rng)
+                           ).reshape(-1, 3)
+        nrm = H.normal[leaves[owner[sel]]]
+        outside = np.ones(len(owner), bool)
+        outside[sel] = ~gather.occ.inside(x[sel], cosine_directions(nrm, rng), nrm)
+        H.set_exposure(leaves[part], outside[sel].reshape(-1, M).sum(1), M)
+        H.pull_exposure()
+        owner, x = owner[outside], x[outside]
+    root = H.root[leaves][owner]
     t = H.tri[root]
-    bary = barycentric(H.centre[leaves], t[:, 0], t[:, 1], t[:, 2])
+    bary = barycentric(x, t[:, 0], t[:, 1], t[:, 2])
+    w = 1.0 / n_pts[owner]
     parts = []
+    # a partly enclosed leaf's links were traced from points mostly inside: their
+    # visibility says nothing about its points outside
     direct = gather.transfer(root, bary, lambda pp, q, fv: parts.append((pp, q, fv)),
-                             link_visibility=True)
+                             link_visibility=~part[owner])
     pp, q, fv = (np.concatenate([p[i] for p in parts]) if parts else np.zeros(0, np.int64)
                  for i in range(3))
     keep = fv > 0
-    links = Links(recv=leaves[pp[keep]], src=q[keep].astype(np.int64), F=fv[keep],
-                  kernel=np.zeros(int(keep.sum())))
+    links = Links(recv=leaves[owner[pp[keep]]], src=q[keep].astype(np.int64),
+                  F=(fv * w[pp])[keep], kernel=np.zeros(int(keep.sum())))
     Hd = np.zeros((H.n, 3))
-    Hd[leaves] = direct
+    for ch in range(3):
+        Hd[leaves, ch] = np.bincount(owner, direct[:, ch] * w, minlength=len(leaves))
     return solve_system(H, links, Hd, settings.residual_tolerance, settings.max_iterations,
                         tick)
 
@@ -307,10 +349,27 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
     if checks:
         check_scene(scene)
 
-    group = _row_ids(scene.object_id, scene.material_id, scene.rho, scene.emission,
-                     scene.emission_two_sided, scene.baked, scene.occluder)
-    roots = prepare(scene.triangles, group)
-    src = roots.source
+    # rows that take part in the radiosity exchange: receivers and emitters. The others
+    # only block light (a localised solve's occluder copies of its neighbours, often far
+    # finer than its own surfaces) and go to the embree occluders only: they get no root
+    # (corner_root -1), so they are never prepared, linked or evaluated
+    active = (scene.rho.max(1) > 0) | scene.baked | (scene.emission.max(1) > 0)
+    rows = np.flatnonzero(active)
+    group = _row_ids(scene.object_id[rows], scene.material_id[rows], scene.rho[rows],
+                     scene.emission[rows], scene.emission_two_sided[rows], scene.baked[rows],
+                     scene.occluder[rows])
+    roots = prepare(scene.triangles[rows], group)
+    src = rows[roots.source]
+    corner_root = np.full((n_in, 3), -1, np.int64)
+    corner_root[rows] = roots.corner_root
+    corner_bary = np.zeros((n_in, 3, 3))
+    corner_bary[rows] = roots.corner_bary
+    degenerate = np.zeros(n_in, bool)
+    degenerate[rows] = roots.degenerate
+    if len(rows) < n_in:  # the rule of solver.surfaces, relative to the whole scene
+        _, occ_area = normals_areas(scene.triangles[~active])
+        ext = float(np.ptp(scene.triangles.reshape(-1, 3), axis=0).max())
+        degenerate[~active] = occ_area <= DEGENERATE_REL_AREA * max(ext, 1e-300) ** 2
     # virtual emitters: area lights and back faces of two-sided emitters
     a_tri, a_Le, _ = area_emitters(L)
     back = np.flatnonzero((scene.emission[src].max(1) > 0) & scene.emission_two_sided[src])
@@ -328,7 +387,7 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
     clock.lap("prepare")
 
     H = Hierarchy(root_tri, root_rho, np.pi * root_Le, weight)
-    occ_tri = scene.triangles[scene.occluder & ~roots.degenerate]
+    occ_tri = scene.triangles[scene.occluder & ~degenerate]
     occ = Occluders(occ_tri)
     extent = 1.0 / occ.scale
     a_recv = float(root_area[receiver].sum())
@@ -348,7 +407,8 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
     ref = Refiner(H=H, occ=occ, rng=np.random.default_rng(settings.seed), eps=eps,
                   min_area=settings.min_area * a_ref, plane_tol=PLANE_TOL * extent,
                   shadow_rays=settings.shadow_rays, light_samples=settings.light_samples,
-                  tick=tick, memory_budget=settings.memory_budget_mb * 2 ** 20)
+                  tick=tick, memory_budget=settings.memory_budget_mb * 2 ** 20,
+                  threads=max(1, int(settings.threads)))
 
     recv_roots = np.flatnonzero(receiver)
     emit_roots = np.flatnonzero(root_Le.max(1) > 0)
@@ -400,14 +460,15 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
         clock.lap("solve")
 
     gather = FinalGather(H, ref.links, L, occ, settings.shadow_rays, settings.light_samples,
-                         settings.seed, tick)
+                         settings.seed, tick, threads=max(1, int(settings.threads)),
+                         bright=eps)
     if settings.leaf_gather:
         tick("solve", 0.0, "gathering at the leaves")
         Ht, iters, resid = _leaf_gather(H, gather, settings, tick)
         total_iters += iters
         clock.lap("solve")
 
-    report.counts.update(input_triangles=n_in, degenerate_triangles=int(roots.degenerate.sum()),
+    report.counts.update(input_triangles=n_in, degenerate_triangles=int(degenerate.sum()),
                          roots=nr, regions=int(roots.n_regions), elements=int(H.n),
                          leaves=int((H.first_child < 0).sum()), links=len(ref.links),
                          rays=int(occ.rays), iterations=int(total_iters),
@@ -416,8 +477,7 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
         report.notes.append("refinement capped by the memory budget")
     report.counts["refinement_capped"] = bool(ref.capped)
     return Solution(scene=scene, hierarchy=H, Ht=Ht, gather=gather, links=ref.links,
-                    corner_root=roots.corner_root,
-                    corner_bary=roots.corner_bary, degenerate=roots.degenerate,
+                    corner_root=corner_root, corner_bary=corner_bary, degenerate=degenerate,
                     root_rho=root_rho, root_Le=root_Le,
                     root_region=root_region,
                     root_source=np.concatenate([src, np.full(len(v_tri), -1, np.int64)]),

@@ -51,16 +51,12 @@ class Occluders:
         return (p - self.centre) * self.scale
 
     def segments_visible(self, a: np.ndarray, b: np.ndarray, na: np.ndarray | None = None,
-                         nb: np.ndarray | None = None, enclosed_b: bool = False) -> np.ndarray:
+                         nb: np.ndarray | None = None) -> np.ndarray:
         """(N,) float 1.0 where the open segment a-b (N,3) world points is unblocked.
 
         na, nb: the surface normals at a and b (N,3); the end points are lifted off their
         surfaces along them (towards the other end) so grazing rays do not hit the very
-        surfaces they join after float32 rounding.
-
-        enclosed_b: trace from b and return NaN where the first thing hit is a back face:
-        b lies inside a closed object (the floor under a box standing on it), so it emits
-        nothing and the sample must not count as a blocked one."""
+        surfaces they join after float32 rounding."""
         n = len(a)
         out = np.ones(n)
         if self._scene is None or n == 0:
@@ -71,8 +67,6 @@ class Occluders:
             ua = ua + na * (RAY_EPSILON * np.sign(((ub - ua) * na).sum(1)))[:, None]
         if nb is not None:
             ub = ub + nb * (RAY_EPSILON * np.sign(((ua - ub) * nb).sum(1)))[:, None]
-        if enclosed_b:
-            ua, ub = ub, ua
         d = ub - ua
         length = np.linalg.norm(d, axis=1)
         ok = length > 3 * RAY_EPSILON
@@ -83,18 +77,30 @@ class Occluders:
         for s in range(0, len(idx), BATCH):
             j = idx[s:s + BATCH]
             o32, d32 = org[j].astype(np.float32), d[j].astype(np.float32)
-            if not enclosed_b:
-                hit = self._scene.run(o32, d32, dists=dist[j].astype(np.float32),
-                                      query="OCCLUDED")
-                out[j] = (np.asarray(hit) < 0).astype(float)
-                continue
-            res = self._scene.run(o32, d32, dists=dist[j].astype(np.float32), output=1)
+            hit = self._scene.run(o32, d32, dists=dist[j].astype(np.float32),
+                                  query="OCCLUDED")
+            out[j] = (np.asarray(hit) < 0).astype(float)
+        return out
+
+    def inside(self, a: np.ndarray, direction: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """(N,) bool: the ray from a (N,3) -- lifted off its surface along its unit normal
+        (N,3) -- along the unit direction (N,3) first hits a back face: a lies inside a
+        closed object (the floor under a box standing on it)."""
+        n = len(a)
+        out = np.zeros(n, bool)
+        if self._scene is None or n == 0:
+            return out
+        self._count(n)
+        org = self._to_unit(a) + (normal + direction) * RAY_EPSILON
+        for s in range(0, n, BATCH):
+            d = direction[s:s + BATCH]
+            res = self._scene.run(org[s:s + BATCH].astype(np.float32), d.astype(np.float32),
+                                  output=1)
             hit = np.asarray(res["primID"]) >= 0
             # a back face hit right at the start is float32 noise at a crease, not an
             # enclosure (whose walls are a macroscopic distance away)
-            back = hit & ((np.asarray(res["Ng"], dtype=float) * d[j]).sum(1) > 0) & (
+            out[s:s + BATCH] = hit & ((np.asarray(res["Ng"], dtype=float) * d).sum(1) > 0) & (
                 np.asarray(res["tfar"], dtype=float) > ENCLOSURE_MIN_DISTANCE)
-            out[j] = np.where(back, np.nan, np.where(hit, 0.0, 1.0))
         return out
 
     def rays_visible(self, a: np.ndarray, direction: np.ndarray,

@@ -121,3 +121,36 @@ def test_coupling_rounds_keep_a_closed_rooms_light():
                                                         coupling=False))
     uncoupled = bare.flux()["reflected"].max() / ref - 1
     assert abs(coupled) < 0.05 and uncoupled < -0.2
+
+
+def test_each_cluster_keeps_the_lights_that_matter_to_it():
+    """relevant_lights: the brightest first, until the ones left out bring at most the
+    tail; a cluster with a lamp of its own leaves a far, dim lamp out, of its solve and of
+    its footprint (the far lamp's shadow falls in the environment's solve)."""
+    from solver.localise import relevant_lights, split
+    from solver.cluster import environment_mask
+    from solver.solve import scene_reference
+    R = np.array([[10.0, 0.0], [0.05, 0.0], [0.04, 0.0], [2.0, 0.0]])
+    keep = relevant_lights(R, 0.01)
+    # cluster 0: 10 + 2 kept (0.09 left out <= 0.01 * 12.09); cluster 1: no light reaches it
+    np.testing.assert_array_equal(keep[:, 0], [True, False, False, True])
+    assert keep[:, 1].all()
+    # every left-out light is dimmer than every kept one, and the kept ones are needed
+    R = np.random.default_rng(3).random((12, 5)) ** 4
+    keep = relevant_lights(R, 0.05)
+    for k in range(5):
+        assert R[~keep[:, k], k].sum() <= 0.05 * R[:, k].sum() + 1e-12
+        assert R[~keep[:, k], k].max(initial=0) <= R[keep[:, k], k].min()
+        smallest_kept = R[keep[:, k], k].min()
+        assert R[~keep[:, k], k].sum() + smallest_kept > 0.05 * R[:, k].sum()
+
+    desc = chairs_scene(1, seed=1)
+    desc.lights.append(dict(kind="AREA", shape="SQUARE", size=0.2, energy=5.0,
+                            position=(60.0, 0.0, 2.5), direction=(0.0, 0.0, -1.0)))
+    scene, _ = to_solver_scene(desc)
+    ref = scene_reference(scene)
+    env = environment_mask(scene.triangles, scene.object_id, scene.role)
+    sp = split(scene, env, SolverSettings.preset("DRAFT"), ref.b_ref * ref.area)
+    assert sp.n_clusters == 1
+    np.testing.assert_array_equal(sp.lights[:, 0], [True, False])
+    assert sp.per_light[1, 0] > 0   # it does reach the chair, a little

@@ -6,14 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scenes.description import MeshObject, SceneDescription, to_solver_scene
+from scenes.description import (MeshObject, SceneDescription, contact_corners,
+                                to_solver_scene)
 from scenes.heavy import torus
 from scenes.office import area_light, floor, office_scene
 from solver import SolverScene, SolverSettings, solve_localised
 from solver import lod
 from solver.scene import ENVIRONMENT
 
-CONTACT = 0.01  # m, as benchmarks/localisation.py: object corners this close above the floor
+CONTACT = 0.01  # m, as benchmarks/lod.py: corners this close to another object's surface
 
 
 def _tube(nu=48, nv=16, arc=1.5 * np.pi):
@@ -109,7 +110,11 @@ def test_emitters_keep_detail_and_small_clusters_are_not_simplified():
     kept = si.kept_row[: n // 2]
     assert (kept >= 0).all()
     np.testing.assert_array_equal(si.tri[kept], tri[: n // 2])
-    assert (si.kept_row[n // 2:] < 0).all()
+    # the simplified rows map onto simplified faces: projected (-1), or a face the
+    # simplifier left as it was, which is then the row itself
+    ks = si.kept_row[n // 2:]
+    assert (ks < si.n_simplified).all() and (ks < 0).mean() > 0.5
+    np.testing.assert_array_equal(si.tri[ks[ks >= 0]], tri[n // 2:][ks >= 0])
     small = SolverScene.build(_grid_cube(2), object_id=1)
     [ts] = lod.plan(small, [np.arange(small.n_triangles)], np.array([0.01]),
                     np.zeros((1, 3)), np.ones((1, 3)), 1e-6)
@@ -178,14 +183,48 @@ def test_every_full_resolution_point_projects_onto_its_own_part():
     on_cube = si.tri[sr].mean(1)[:, 2] > 0.7
     np.testing.assert_array_equal(on_cube, group[rows] == 1)
     # every corner of one vertex of a patch (a crease's two sides are two patches, each
-    # projected onto its own side) lands on the same stand-in point
+    # projected onto its own side) lands on the same stand-in point, on the face there
+    # whose normal is nearest its own face's
     corner = bary.max(1) == 1
     key = si.corner_vert[rows[corner], bary[corner].argmax(1)]
     _, first, inv = np.unique(key, return_index=True, return_inverse=True)
     inv = inv.ravel()
-    np.testing.assert_array_equal(sr[corner], sr[corner][first][inv])
-    np.testing.assert_array_equal(sb[corner], sb[corner][first][inv])
+    np.testing.assert_allclose(q[corner], q[corner][first][inv], rtol=0, atol=1e-12 * diag)
     assert len(first) < corner.sum() / 3  # shared vertices: far fewer points than corners
+    c = np.flatnonzero(corner)
+    own_n = lod.normals_areas(tri[rows[c]])[0]
+    got = (si.face_normal[sr[c]] * own_n).sum(1)
+    # every stand-in face through the corner's point (brute force over all faces)
+    s_ = si.n_simplified
+    for part in np.array_split(c, 8):
+        kk = np.repeat(np.arange(len(part)), s_)
+        ff = np.tile(np.arange(s_), len(part))
+        _, qq = lod.closest_point(q[part][kk], si.tri[ff])
+        on = np.linalg.norm(qq - q[part][kk], axis=1) < 1e-9 * diag
+        dots = np.where(on, (si.face_normal[ff] * own_n[np.searchsorted(c, part)][kk]).sum(1),
+                        -np.inf).reshape(len(part), s_)
+        assert (got[np.searchsorted(c, part)] >= dots.max(1) - 1e-12).all()
+
+
+def test_unchanged_faces_are_their_own_stand_in():
+    """A part with nothing to remove (every vertex on a crease: a coarse cube) beside one
+    that is decimated: the cube's rows map onto themselves, exactly, corner for corner."""
+    tube, cube = _tube(96, 32), _grid_cube(1) + [0, 0, 1.0]
+    tri = np.concatenate([tube, cube])
+    group = np.r_[np.zeros(len(tube), np.int64), np.ones(len(cube), np.int64)]
+    si = lod.simplify(tri, group, len(tri) // 5)
+    assert si is not None and si.n_faces < 0.5 * len(tri)
+    rows = np.arange(len(tube), len(tri))
+    assert (si.kept_row[rows] >= 0).all() and (si.kept_row[rows] < si.n_simplified).all()
+    np.testing.assert_array_equal(si.tri[si.kept_row[rows]], cube)
+    bary = np.random.default_rng(1).dirichlet(np.ones(3), len(rows))
+    sr, sb = si.project(rows, bary)
+    np.testing.assert_array_equal(sr, si.kept_row[rows])
+    np.testing.assert_array_equal(sb, bary)
+    # the tube's decimated faces are projected (its unchanged faces, if any, are themselves)
+    k = si.kept_row[:len(tube)]
+    assert (k < 0).mean() > 0.5
+    np.testing.assert_array_equal(si.tri[k[k >= 0]], tube[k >= 0])
 
 
 # ---------------------------------------------------------------------------- solves
@@ -257,19 +296,31 @@ def test_every_full_resolution_corner_gets_a_finite_value(tori):
 
 # ---------------------------------------------------------------------------- office
 
-def _office_metrics(n, camera):
-    scene, _ = to_solver_scene(office_scene(n, seed=n))
-    st = SolverSettings.preset("DRAFT", recursion_depth=0)
+def _rms(values, ref, keep):
+    a, b = values.max(-1).ravel(), ref.max(-1).ravel()
+    keep = keep & (b > 1e-2 * b.max())
+    return float(np.sqrt(np.mean(((a - b)[keep] / b[keep]) ** 2)))
+
+
+def _office_metrics(n, camera, far_prefix):
+    """LOD on, LOD off and LOD off with seed 1 on office x``n``: per-vertex RMS relative
+    E/pi without the corners where parts touch or are buried in each other (as
+    benchmarks/lod.py), over the whole scene and over the objects named ``far_prefix*``,
+    and the reflected flux difference."""
+    desc = office_scene(n, seed=n)
+    scene, _ = to_solver_scene(desc)
     on = solve_localised(scene, SolverSettings.preset("DRAFT", recursion_depth=0,
                                                       use_lod=True, lod_camera=camera))
-    off = solve_localised(scene, st)
-    a, b = on.corner_values().max(-1).ravel(), off.corner_values().max(-1).ravel()
-    floor_ = np.repeat(scene.object_id == 0, 3)
-    touch = ~floor_ & (scene.triangles[..., 2].ravel() < CONTACT)
-    keep = (b > 1e-2 * b.max()) & ~touch
-    rms = float(np.sqrt(np.mean(((a - b)[keep] / b[keep]) ** 2)))
-    d_flux = float(on.flux()["reflected"].max() / off.flux()["reflected"].max() - 1)
-    return on, rms, d_flux
+    off = solve_localised(scene, SolverSettings.preset("DRAFT", recursion_depth=0))
+    noise = solve_localised(scene, SolverSettings.preset("DRAFT", recursion_depth=0, seed=1))
+    keep = ~contact_corners(scene, CONTACT)
+    far = np.repeat(np.isin(scene.object_id, [i for i, o in enumerate(desc.objects)
+                                              if o.name.startswith(far_prefix)]), 3)
+    v_on, v_off, v_noise = (s.corner_values() for s in (on, off, noise))
+    return dict(on=on, rms=_rms(v_on, v_off, keep), noise=_rms(v_noise, v_off, keep),
+                rms_far=_rms(v_on, v_off, keep & far),
+                noise_far=_rms(v_noise, v_off, keep & far),
+                d_flux=float(on.flux()["reflected"].max() / off.flux()["reflected"].max() - 1))
 
 
 @pytest.fixture(scope="module")
@@ -277,25 +328,37 @@ def office2():
     """Two office groups, equally lit (one lamp each), the camera at the first: the far
     group is simplified (its plant's leaves: every other vertex of these CAD-like objects
     lies on a border or a crease and is kept)."""
-    return _office_metrics(2, camera=(0.0, 0.0, 1.5))
+    return _office_metrics(2, camera=(0.0, 0.0, 1.5), far_prefix="office.001.")
 
 
 def test_office_lod_simplifies_the_far_group(office2):
-    on, _, _ = office2
-    near, far = (c["lod"] for c in on.report["hierarchy"]["clusters"])
+    near, far = (c["lod"] for c in office2["on"].report["hierarchy"]["clusters"])
     assert near["faces_after"] == near["faces_before"] == 1677
     assert far["faces_after"] < far["faces_before"] and "far" in far["why"]
 
 
-@pytest.mark.xfail(strict=True, reason="per-vertex RMS LOD on vs off is 18.7 % at DRAFT on "
-                   "office x2 (target 3 %); the same solve with seed 1 against seed 0 already "
-                   "differs by 13.5 % (monitor 129 %, chairs 9-14 %): a changed sub-scene is "
-                   "another random realisation of the final gather and refinement")
+def test_office_lod_per_vertex_within_the_solvers_seed_noise(office2):
+    """The solver's own yardstick: a sub-scene changed by LOD is another random
+    realisation of its refinement and final gather, and two LOD-off bakes with different
+    seeds already differ per vertex (by ~8 % RMS at DRAFT, ~9 % over the far group). Over
+    the simplified group, LOD on against LOD off differs by at most 3 points more than
+    that (10 % measured; 23 % when its corners took the normals of the stand-in faces
+    around their vertices); the unsimplified group's solve is the same one, bit for bit."""
+    m = office2
+    assert m["rms_far"] <= m["noise_far"] + 0.03
+    assert m["rms"] <= m["noise"] + 0.03
+
+
+@pytest.mark.xfail(strict=True, reason="issue 7's literal target: per-vertex RMS LOD on vs off "
+                   "is 6.9 % at DRAFT on office x2 without contact corners (target 3 %), while "
+                   "LOD off with seed 1 against seed 0 differs by 7.9 %: at DRAFT the "
+                   "solver's seed-to-seed noise alone is above the target (see "
+                   "test_office_lod_per_vertex_within_the_solvers_seed_noise). At MEDIUM "
+                   "(noise 2.1 %) LOD differs by 4.6 %: the far plant's decimated leaves, "
+                   "9.6 % (their noise 2.8 %)")
 def test_office_lod_per_vertex_within_3_percent(office2):
-    _, rms, _ = office2
-    assert rms < 0.03
+    assert office2["rms"] < 0.03
 
 
 def test_office_lod_reflected_flux_within_1_percent(office2):
-    _, _, d_flux = office2
-    assert abs(d_flux) < 0.01
+    assert abs(office2["d_flux"]) < 0.01
