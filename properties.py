@@ -264,8 +264,9 @@ class RadiositySceneSettings(bpy.types.PropertyGroup):
     lightmap_sample_spacing: FloatProperty(
         name="Sample Spacing",
         description="Texels between evaluations of the solution, interpolated in between "
-                    "(1 = about one per texel; 0 = at every texel centre)",
-        default=1.0, min=0.0, max=16.0)
+                    "(1 = about one per texel; 0 = at every texel centre). Larger is faster; "
+                    "the default 4 is as accurate as 1 on typical scenes",
+        default=4.0, min=0.0, max=16.0)
     report_path: StringProperty(
         name="Report",
         description="When set, write a JSON report of timings, counts and settings to this "

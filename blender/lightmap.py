@@ -22,9 +22,11 @@ Pipeline per *atlas* (one image): a group of bake targets (mesh data-blocks, see
 2. Rasterise (``solver.lightmap.rasterise``): conservative coverage, one triangle and
    barycentric position per texel.
 3. Evaluate: ``solution.evaluate(tri, bary, output)`` at a barycentric lattice on every
-   input triangle with a spacing of ``lightmap_sample_spacing`` texels (default 1: about
-   one evaluation per covered texel; 0 = at every texel centre itself), each texel
-   interpolated linearly in its lattice cell. The solution's final gather is a function
+   input triangle with a spacing of ``lightmap_sample_spacing`` texels (default 4; 1:
+   about one evaluation per covered texel; 0 = at every texel centre itself), each texel
+   interpolated linearly in its lattice cell. On the Cornell box (benchmarks/lightmap.py)
+   a spacing of 4 instead of 2 costs 0.1-0.2 % of RMS error against Cycles and evaluates
+   2.5-4x faster (64 and 128 texels/m): the solution varies over elements wider than that. The solution's final gather is a function
    of position, so two charts meeting at a seam see the same values there. Several baked
    users of one mesh get the mean (as the colour attribute does).
 4. Dilate every chart ``lightmap_margin`` texels into the empty space around it.
@@ -44,7 +46,7 @@ attribute names will do, missing ones take these defaults): lightmap_resolution 
 lightmap_format ('OPEN_EXR'), lightmap_folder ("//lightmaps/"), lightmap_exr_depth
 ('FULL'), lightmap_png_depth ('16'), lightmap_tone_map ('CLIP'), lightmap_exposure (0),
 lightmap_keep_uvs (False), lightmap_atlas ('OBJECT'), lightmap_preview (False),
-lightmap_sample_spacing (1.0), output ('RADIANCE'); per object ``lightmap_resolution``
+lightmap_sample_spacing (4.0), output ('RADIANCE'); per object ``lightmap_resolution``
 (0 = the scene's) and ``lightmap_group`` ("" = own atlas; objects with the same group name
 share one).
 
@@ -115,7 +117,7 @@ def options(props) -> Options:
                 keep_uvs=bool(g("lightmap_keep_uvs", False)),
                 atlas=str(g("lightmap_atlas", "OBJECT")),
                 preview=bool(g("lightmap_preview", False)),
-                spacing=float(g("lightmap_sample_spacing", 1.0)),
+                spacing=float(g("lightmap_sample_spacing", 4.0)),
                 output=str(g("output", "RADIANCE")))
     if not o.resolution > 0:
         raise LightmapError("the lightmap resolution must be more than 0 texels per metre")

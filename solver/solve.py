@@ -5,10 +5,10 @@ Roots are the prepared surfaces of the scene's receivers and emitters (see
 baked: the area lights and the back faces of two-sided emissive triangles. Triangles that
 only block light (no reflectance, not baked, no emission: a localised sub-scene's occluder
 copies) are embree occluders and nothing else — no root, no element, corner_root -1, zero
-when evaluated. Pass 0 links every receiver root with every emitter
-(lazy linking: only bright sources are linked, thesis §3.4) and refines the analytic lights;
-each multigrid pass (§3.6) re-refines the links against the solved B and links the roots
-that have become bright sources since.
+when evaluated. Pass 0 links every receiver root with every emitter (lazy linking: only
+bright sources are linked, thesis §3.4) and refines the analytic lights; each multigrid
+pass (§3.6) re-refines the links against the solved B and links the roots that have become
+bright sources since.
 """
 from __future__ import annotations
 
@@ -280,15 +280,14 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
 
     Every leaf is probed for its exposure first (:meth:`Hierarchy.probe_exposure`). A leaf
     wholly inside a closed object gathers nothing; one partly inside (a floor leaf under
-    a box's edge) gathers instead at the ones of
-    :data:`PARTLY_ENCLOSED_POINTS` stratified points that a probe ray finds outside, each
-    with weight 1 / PARTLY_ENCLOSED_POINTS, and its exposure becomes the fraction found
-    outside: its radiosity is then the exposure times the exposed part's, and B / exposure
-    (what the part others see radiates) exactly the exposed part's, from one set of
-    points. Its centre alone would be wholly inside (no light) or outside (the exposed
-    light over the whole leaf), and separate estimates of B and of the exposure divide
-    one's noise by the other: the contact lines' flicker. The parents' exposures are then
-    pulled up from their children's (:meth:`Hierarchy.pull_exposure`).
+    a box's edge) probes :data:`PARTLY_ENCLOSED_POINTS` stratified points, takes the
+    fraction found outside as its exposure e, and gathers, with weight e, at the point
+    outside nearest to their mean: its radiosity is then e times the exposed part's, and
+    B / e -- what the part others see radiates -- the exposed part's, both from one set
+    of points. Its centre alone would be wholly inside (no light) or outside (the exposed
+    light over the whole leaf), and separate estimates of B and of e divide one's noise
+    by the other: the contact lines' flicker. The parents' exposures are then pulled up
+    from their children's (:meth:`Hierarchy.pull_exposure`).
     Returns (Ht, iterations, residual)."""
     leaves = H.leaves
     rng = np.random.default_rng((settings.seed, 7933))
@@ -296,23 +295,26 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     inside = H.rays_inside[leaves]
     part = (inside > 0) & (inside < H.rays_cast[leaves])
     M = PARTLY_ENCLOSED_POINTS
-    n_pts = np.where(part, M, np.where(inside > 0, 0, 1))
-    owner = np.repeat(np.arange(len(leaves)), n_pts)
-    x = H.centre[leaves][owner]
+    x = H.centre[leaves].copy()
+    w = np.where(inside > 0, 0.0, 1.0)      # weight of each leaf's one gather point
     if part.any():
-        sel = part[owner]
-        x[sel] = points_at(H.tri[leaves[part]], sample_bary(int(part.sum()), M, rng)
-                           ).reshape(-1, 3)
-        nrm = H.normal[leaves[owner[sel]]]
-        outside = np.ones(len(owner), bool)
-        outside[sel] = ~gather.occ.inside(x[sel], cosine_directions(nrm, rng), nrm)
-        H.set_exposure(leaves[part], outside[sel].reshape(-1, M).sum(1), M)
+        pl = leaves[part]
+        y = points_at(H.tri[pl], sample_bary(len(pl), M, rng))           # (p, M, 3)
+        nrm = np.repeat(H.normal[pl], M, 0)
+        out = ~gather.occ.inside(y.reshape(-1, 3), cosine_directions(nrm, rng),
+                                 nrm).reshape(-1, M)
+        n_out = out.sum(1)
+        H.set_exposure(pl, n_out, M)
         H.pull_exposure()
-        owner, x = owner[outside], x[outside]
+        mean = (y * out[..., None]).sum(1) / np.maximum(n_out, 1)[:, None]
+        d2 = np.where(out, ((y - mean[:, None]) ** 2).sum(-1), np.inf)
+        x[part] = y[np.arange(len(pl)), d2.argmin(1)]
+        w[part] = n_out / M
+    owner = np.flatnonzero(w > 0)
+    x, w = x[owner], w[owner]
     root = H.root[leaves][owner]
     t = H.tri[root]
     bary = barycentric(x, t[:, 0], t[:, 1], t[:, 2])
-    w = 1.0 / n_pts[owner]
     parts = []
     # a partly enclosed leaf's links were traced from points mostly inside: their
     # visibility says nothing about its points outside
