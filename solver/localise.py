@@ -580,8 +580,9 @@ def _supports(scene: SolverScene, rows: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def _map(ctx: _Context, fn, jobs: list) -> list:
-    """fn over jobs, on ``ctx.threads`` worker threads from the outermost level (numpy and
-    embree release the GIL); nested levels run in their worker. The main thread polls the
+    """fn over jobs, on ``ctx.threads`` worker threads from the outermost level (numpy
+    releases the GIL, embreex's ray queries do not: see :mod:`solver.parallel`); nested
+    levels run in their worker. The main thread polls the
     user's cancel check and reports progress while it waits."""
     if in_worker() or ctx.threads < 2 or len(jobs) < 2:
         out = []

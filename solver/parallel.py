@@ -1,8 +1,10 @@
 """Worker threads for the solver's batch loops.
 
-numpy's large array operations and Embree's ray queries release the GIL, so a batch loop
-run on two threads takes about 0.6 of the time on these 2-core machines. One rule keeps
-the machine from being over-subscribed: a thread that is already a worker (a localised
+numpy's large array operations release the GIL; embreex's ray queries do not (measured:
+a million occlusion rays take as long on two threads as on one). So two threads overlap
+only a batch's array work with another's rays: the DRAFT Cornell solve and gather take
+6.2 s instead of 7.3 s on a quiet 2-core machine. One rule keeps the machine from being
+over-subscribed: a thread that is already a worker (a localised
 cluster solve, :func:`solver.localise._map`) runs its own batch loops in line.
 
 Results never depend on the thread count: each batch gets its own random generator,
