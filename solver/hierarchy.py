@@ -132,9 +132,7 @@ class Hierarchy:
         pts = points_at(self.tri[rows], sample_bary(len(rows), K, rng)).reshape(-1, 3)
         nrm = np.repeat(self.normal[rows], K, 0)
         inside = occ.inside(pts, cosine_directions(nrm, rng), nrm).reshape(-1, K)
-        self.rays_cast[rows] = K
-        self.rays_inside[rows] = inside.sum(1)
-        self.probed[rows] = True
+        self.set_exposure(rows, K - inside.sum(1), K)
 
     def set_exposure(self, rows: np.ndarray, exposed: np.ndarray, samples: int) -> None:
         """The exposure of element rows from ``exposed`` (per row) of ``samples`` points
