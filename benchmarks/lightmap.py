@@ -2,7 +2,8 @@
 
     python benchmarks/lightmap.py [--densities 64 128 256] [--preset DRAFT] [--grid 8]
                                   [--samples 16 64 256] [--reference-samples 1024]
-                                  [--spacing 1 2 4]
+                                  [--spacing 1 2 4] [--reference-only]
+                                  [--reference-cache ~/.cache/radiosity-baker/lightmap-reference]
 
 For each density (texels per metre): seconds of unwrap, rasterise, evaluate, dilate, save of
 ``blender.lightmap.write_lightmaps`` (plus the solve), then Cycles (DIFFUSE, DIRECT +
@@ -18,11 +19,18 @@ lightmap bake at least 10x faster than Cycles at equal error. With several ``--s
 values (``lightmap_sample_spacing``), each is baked (solve included) and compared with the
 same Cycles reference and ladder.
 
+The reference (hours of both cores at 256 texels/m and 1024 spp) is cached under the user's
+cache dir, keyed by grid, density, samples and a hash of the UVs (xatlas is deterministic,
+so a later run with the same code reuses it; a changed unwrap makes a new one).
+``--reference-only`` makes the references and stops (run it niced in the background, then
+time the rest on a quiet machine).
+
 Runs the installed extension in a private profile (as the tests do).
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import importlib
 import os
 import sys
@@ -64,6 +72,23 @@ def rms(a: dict, ref: dict, masks: dict) -> float:
     return float(np.sqrt(np.mean(((x - b) / b) ** 2)))
 
 
+def cached_reference(path: Path, uv_key: str, make):
+    """The reference bake ({name: (h, w)}, seconds) from ``path`` when it was made for the
+    same UVs (``uv_key``), else ``make()``'s, saved there."""
+    if path.exists():
+        with np.load(path) as z:
+            if str(z["uv_key"]) == uv_key:
+                names = [str(n) for n in z["names"]]
+                return {n: z[f"value/{n}"] for n in names}, float(z["seconds"])
+    ref, secs = make()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, uv_key=uv_key, names=np.array(list(ref)), seconds=secs,
+                        **{f"value/{n}": v.astype(np.float32) for n, v in ref.items()})
+    os.replace(tmp, path)
+    return ref, secs
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--densities", type=float, nargs="+", default=[64, 128, 256])
@@ -73,6 +98,10 @@ def main() -> None:
     ap.add_argument("--reference-samples", type=int, default=1024)
     ap.add_argument("--spacing", type=float, nargs="+", default=[1.0],
                     help="lightmap_sample_spacing: texels between evaluations (0 = every texel)")
+    ap.add_argument("--reference-only", action="store_true",
+                    help="make (or check) the cached references and stop")
+    ap.add_argument("--reference-cache", type=Path,
+                    default=Path.home() / ".cache" / "radiosity-baker" / "lightmap-reference")
     args = ap.parse_args()
     addon = rb_profile.install_extension(rb_profile.build_zip())
     mod = lambda n: importlib.import_module(f"{addon.__name__}.{n}")  # noqa: E731
@@ -84,7 +113,7 @@ def main() -> None:
         objs = build(desc)
         names = [o.name for o in desc.objects]
         runs = []
-        for spacing in args.spacing:
+        for spacing in ([] if args.reference_only else args.spacing):
             props = SimpleNamespace(lightmap_resolution=density, lightmap_margin=2,
                                     lightmap_sample_spacing=spacing,
                                     lightmap_format="OPEN_EXR", output="IRRADIANCE",
@@ -97,19 +126,37 @@ def main() -> None:
             total = time.perf_counter() - t0
             ours = {n: pixels(bpy.data.images[f"Lightmap {n}"]) for n in names}
             runs.append((spacing, t_solve, rep, total, ours))
+        if args.reference_only:     # UVs and images as a bake makes them, without timing it
+            ex = extract.extract(bpy.context.evaluated_depsgraph_get(), bpy.context.scene)
+            lm.write_lightmaps(ex, solver.solve(ex.scene, solver.SolverSettings.preset("DRAFT")),
+                               SimpleNamespace(lightmap_resolution=density, lightmap_margin=2,
+                                               lightmap_sample_spacing=4.0,
+                                               lightmap_format="OPEN_EXR",
+                                               output="IRRADIANCE",
+                                               lightmap_folder=tempfile.mkdtemp() + os.sep))
+        uv_hash = hashlib.sha256()
         masks = {}
         for t, target in enumerate(ex.targets):
             rows = np.flatnonzero(ex.tri_target == t)
             uv = np.empty(len(target.mesh.loops) * 2, np.float32)
             target.mesh.uv_layers["RadiosityLightmap"].uv.foreach_get("vector", uv)
+            uv_hash.update(uv.tobytes())
             w, h = bpy.data.images[f"Lightmap {target.mesh.name}"].size
             r = slm.rasterise(uv.reshape(-1, 2)[ex.tri_loops[rows]] * [w, h], w, h,
                               conservative=False)
             masks[target.mesh.name] = r.mask()
         images = {n: bpy.data.images[f"Lightmap {n}"] for n in names}
         meshes = {n: objs[n] for n in names}
-        ref, t_ref = cref.image_bake(bpy.context.scene, meshes, images,
-                                     args.reference_samples, seed=0)
+        ref, t_ref = cached_reference(
+            args.reference_cache / f"cornell_g{args.grid}_d{density:g}_"
+                                   f"n{args.reference_samples}.npz",
+            uv_hash.hexdigest(),
+            lambda: cref.image_bake(bpy.context.scene, meshes, images,
+                                    args.reference_samples, seed=0))
+        if args.reference_only:
+            print(f"{density:g} texels/m: reference of {args.reference_samples} spp "
+                  f"({t_ref:.0f} s) in {args.reference_cache}", flush=True)
+            continue
         masks = {n: cref.texel_masks(masks[n], ref[n])[1] for n in names}
         texels = sum(int(m.sum()) for m in masks.values())
         ladder = []

@@ -70,7 +70,7 @@ class FinalGather:
         return out + direct
 
     def transfer(self, root: np.ndarray, bary: np.ndarray, sink,
-                 link_visibility=False) -> np.ndarray:
+                 link_visibility=False, descend=1.0) -> np.ndarray:
         """The final gather as weights, independent of the radiosities. For points (root
         rows (k,), barycentrics (k,3)) calls ``sink(point (m,), source element (m,), F V
         (m,))`` batch by batch -- F the exact form factor from the point, V the visibility
@@ -79,7 +79,8 @@ class FinalGather:
         ``link_visibility``: where a link's own rays found its source wholly visible or
         wholly hidden, take that instead of tracing (for the leaves' gather inside the
         solve, not for output points, whose shadows must be sharp); a bool, or one per
-        point."""
+        point. ``descend``: pairs that bring a point more than ``descend`` times
+        ``bright`` descend to the source's children (:meth:`_descend`); inf: none."""
         H = self.H
         k = len(root)
         out = np.zeros((k, 3))
@@ -118,6 +119,8 @@ class FinalGather:
             pl = pair_link[s:s + BATCH_PAIRS]
             pp, q = pair_pt[s:s + BATCH_PAIRS], self.src[pl]
             f = point_to_clipped_triangle(x[pp][:, None, :], n[pp], H.tri[q], H.normal[q])[:, 0]
+            if np.isfinite(descend):
+                pp, q, f, pl = self._descend(x, n, pp, q, f, pl, descend * self.bright)
             # shadow rays from the point itself; direct light gets more (its penumbrae are
             # what a viewer sees first) where it is bright: an emitter sending the point
             # more than ``bright`` (the refinement's BF threshold) -- a lamp three rooms
@@ -151,6 +154,29 @@ class FinalGather:
         if len(self.analytic):
             out += self.direct(x, n)
         return out
+
+    def _descend(self, x, n, pp, q, f, pl, threshold):
+        """Replace (point, source) pairs that bring the point more than ``threshold`` (a
+        multiple of the refinement's BF threshold) by the source's children, level by level down to the
+        leaves: the link was accepted for the receiver's element, but a point can be much
+        nearer the source than the element's centre (a box's foot beside the floor
+        element it stands on: that element's mean radiosity is not the floor's at the
+        foot). Descended pairs keep their link's row in ``pl``: where its rays found the
+        whole parent visible (or hidden) so are its children."""
+        H = self.H
+        out = []
+        while True:
+            big = (H.first_child[q] >= 0) & (f * (H.B[q].max(1) / H.exposure[q]) > threshold)
+            if not big.any():
+                break
+            out.append((pp[~big], q[~big], f[~big], pl[~big]))
+            pp, pl = np.repeat(pp[big], 4), np.repeat(pl[big], 4)
+            q = (H.first_child[q[big]][:, None] + np.arange(4)).ravel()
+            f = point_to_clipped_triangle(x[pp][:, None, :], n[pp], H.tri[q], H.normal[q])[:, 0]
+        if not out:
+            return pp, q, f, pl
+        out.append((pp, q, f, pl))
+        return tuple(np.concatenate(a) for a in zip(*out))
 
     def direct(self, x: np.ndarray, n: np.ndarray) -> np.ndarray:
         """Irradiance (k,3) from the analytic lights at points x with normals n."""

@@ -2,10 +2,12 @@
 
 One Jacobi iteration on the hierarchy:
 
-- gather: ``G = bincount(recv, F * B[src])`` per channel, plus the analytic lights' direct
+- gather: ``G = bincount(recv, F * B[src] / e[src])`` per channel (``e`` the source's
+  exposed fraction, :attr:`Hierarchy.exposure`), plus the analytic lights' direct
   irradiance ``Hd`` stored where their links ended;
 - push: walk the levels top down, each element's total ``Ht = G + Ht[parent]``;
-- leaves: ``B = Be + rho * Ht``;
+- leaves: ``B = e Be + rho * Ht`` (a partly enclosed leaf's Ht already carries its
+  weight e);
 - pull: walk the levels bottom up, each parent's B = area-weighted mean of its 4 children.
 
 After convergence each element also gets the spread of the leaf radiosities below it
@@ -40,6 +42,10 @@ def solve_system(H: Hierarchy, links: Links, Hd: np.ndarray, tolerance: float,
     B = H.B.copy()
     Ht = np.zeros((n, 3))
     exposed = H.exposure[src][:, None]  # sources radiate from their exposed part only
+    # ... and emit only from it: a leaf partly inside a closed object gathers its light with
+    # the weight of its exposed fraction, and its emission is weighted the same, so B / e
+    # is what its exposed part radiates (the light emitted inside stays inside)
+    Be = H.Be * H.exposed_fraction()[:, None]
     residual, it = np.inf, 0
     for it in range(1, max_iterations + 1):
         if tick is not None:
@@ -51,7 +57,7 @@ def solve_system(H: Hierarchy, links: Links, Hd: np.ndarray, tolerance: float,
         Ht = G
         for lev, par in pushes:
             Ht[lev] += Ht[par]
-        Bn = np.where(leaves[:, None], H.Be + H.rho * Ht, 0.0)
+        Bn = np.where(leaves[:, None], Be + H.rho * Ht, 0.0)
         for par, kids, w in pulls:
             Bn[par] = (Bn[kids] * w[..., None]).sum(1)
         scale = max(float(Bn.max()), 1e-300)

@@ -97,7 +97,7 @@ class Hierarchy:
             "Brange": np.zeros(4 * k),
             # children start from their parent's estimate, as one pseudo-ray
             "rays_cast": np.ones(4 * k),
-            "rays_inside": 1.0 - self.exposure[rep],
+            "rays_inside": 1.0 - self.exposed_fraction()[rep],
             "probed": np.zeros(4 * k, bool),
             "rho": self.rho[rep],
             "Be": self.Be[rep],
@@ -109,15 +109,19 @@ class Hierarchy:
         self.first_child[idx] = start + 4 * np.arange(k)
         self.n = start + 4 * k
 
-    MIN_EXPOSURE = 0.05
+    MIN_EXPOSURE = 0.01
+
+    def exposed_fraction(self) -> np.ndarray:
+        """(n,) the fraction of each element not inside a closed object (the floor under a
+        box standing on it), estimated by :meth:`probe_exposure`; 1 before any probe."""
+        return 1.0 - np.divide(self.rays_inside, self.rays_cast, out=np.zeros(self.n),
+                               where=self.rays_cast > 0)
 
     @property
     def exposure(self) -> np.ndarray:
-        """(n,) the fraction of each element not inside a closed object (the floor under a
-        box standing on it), estimated by :meth:`probe_exposure`; 1 before any probe."""
-        e = 1.0 - np.divide(self.rays_inside, self.rays_cast, out=np.zeros(self.n),
-                            where=self.rays_cast > 0)
-        return np.maximum(e, self.MIN_EXPOSURE)
+        """(n,) :meth:`exposed_fraction`, at least :data:`MIN_EXPOSURE`: what a source's
+        radiosity is divided by (a wholly enclosed element has B = 0 anyway)."""
+        return np.maximum(self.exposed_fraction(), self.MIN_EXPOSURE)
 
     def probe_exposure(self, rows: np.ndarray, occ, rng: np.random.Generator) -> None:
         """Estimate the exposure of the element rows not probed yet: :data:`PROBE_RAYS`
@@ -145,8 +149,10 @@ class Hierarchy:
         """Every parent's exposure becomes the mean of its children's (equal areas), bottom
         up: a source's radiosity is the area mean of its children's, so B / exposure --
         what its exposed part radiates -- is then the same whether a link reaches the
-        parent or its children."""
-        e = self.exposure.copy()
+        parent or its children. The children's fractions are averaged unclamped: a
+        parent with one quarter exposed is 1/4 exposed, not 1/4 + 3/4 of the clamp
+        (that made the floor at a box's foot radiate half what it does)."""
+        e = self.exposed_fraction()
         for lev in self.levels()[::-1]:
             par = lev[self.first_child[lev] >= 0]
             if len(par):

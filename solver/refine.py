@@ -44,6 +44,7 @@ NEAR_RATIO = 0.05     # a link is "near" when A_q > NEAR_RATIO pi r^2 ...
 NEAR_FACTOR = 4       # ... and gets this many times the shadow rays
 RAY_BYTES = 160       # working memory per shadow ray of a batch: 2 points (x, y), the form
                       # factor, visibility and embree's float32 ray/hit records
+CONTACT_LEVELS = 2    # levels below the minimum area for elements along a contact line
 
 
 @dataclass
@@ -115,6 +116,17 @@ class Refiner:
             self.capped = True
         return self.capped
 
+    def at_min_area(self, rows: np.ndarray) -> np.ndarray:
+        """(k,) bool: the element rows may not be subdivided further. An element partly
+        inside a closed object (the floor along a box's foot, probed) may go
+        :data:`CONTACT_LEVELS` levels below the minimum area: its radiosity changes
+        fastest there and sets the contact line's value, and such elements form lines,
+        so their count grows only as 2^levels."""
+        H = self.H
+        e = H.exposed_fraction()[rows]
+        contact = H.probed[rows] & (e > 0.0) & (e < 1.0)
+        return H.area[rows] <= self.min_area * np.where(contact, 0.25 ** CONTACT_LEVELS, 1.0)
+
     def _step(self, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         H = self.H
         code = facing(H.tri[p], H.normal[p], H.centre[p], H.tri[q], H.normal[q], H.centre[q],
@@ -136,16 +148,18 @@ class Refiner:
         r2 = ((cq - cp) ** 2).sum(1)
         src_term = Fc * np.minimum(1.0, aq / (np.pi * np.maximum(r2, 1e-300)))
         w = H.weight[p] * H.boost[p]
-        wb = w * H.B[q].max(1)
+        # what the source's exposed part radiates (a floor element mostly under a box has
+        # a small mean B, but its sliver at the box's foot is as bright as the floor)
+        e_exp = H.exposure[q]
+        wb = w * H.B[q].max(1) / e_exp
         # the source's own variation: its size for its distance, and the spread of its
         # solved radiosity (known after the first solve)
         e_recv = wb * var
         # ... and a source partly inside a closed object (a floor element under a box's
         # edge) radiates from an uncertain part of itself
-        e_exp = H.exposure[q]
         e_src = (wb * src_term + w * Fc * H.Brange[q]
                  + wb * Fc * 2.0 * np.minimum(e_exp, 1.0 - e_exp))
-        min_p, min_q = H.area[p] <= self.min_area, H.area[q] <= self.min_area
+        min_p, min_q = self.at_min_area(p), self.at_min_area(q)
         self.ray_bytes = len(p) * self.shadow_rays * NEAR_FACTOR * RAY_BYTES
         if self._over_budget():
             min_p = min_q = np.ones(len(p), bool)
@@ -225,9 +239,9 @@ class Refiner:
         removed and returned as candidate pairs for :meth:`refine_pairs`."""
         H, L = self.H, self.links
         e_exp = H.exposure[L.src]
-        err = H.weight[L.recv] * H.boost[L.recv] * (H.B[L.src].max(1) * (L.kernel + 2.0 * L.F * np.minimum(
-            e_exp, 1.0 - e_exp)) + L.F * H.Brange[L.src])
-        floor = (H.area[L.recv] <= self.min_area) & (H.area[L.src] <= self.min_area)
+        err = H.weight[L.recv] * H.boost[L.recv] * (H.B[L.src].max(1) / e_exp * (
+            L.kernel + 2.0 * L.F * np.minimum(e_exp, 1.0 - e_exp)) + L.F * H.Brange[L.src])
+        floor = self.at_min_area(L.recv) & self.at_min_area(L.src)
         redo = (err > eps) & ~floor
         p, q = L.recv[redo], L.src[redo]
         L.take(~redo)
@@ -251,7 +265,7 @@ class Refiner:
             lum = Ev.max(2)
             err = H.weight[p] * H.boost[p] * (lum.max(1) - lum.min(1))
             self.ray_bytes = k * K * RAY_BYTES
-            floor = (H.area[p] <= self.min_area) | self._over_budget()
+            floor = self.at_min_area(p) | self._over_budget()
             ok = (err <= self.eps) | floor
             Hd_parts.append((p[ok], mean[ok]))
             sp = p[~ok]

@@ -32,6 +32,7 @@ from .visibility import Occluders
 
 PLANE_TOL = 1e-9  # of the scene's extent
 PARTLY_ENCLOSED_POINTS = 16  # gather points of a leaf partly inside a closed object
+LEAF_DESCEND = 4.0    # the leaves' gather descends to near sources' children above 4x eps
 DIM_FLOOR = 0.2       # receivers darker than this fraction of B_ref refine as if this bright
 LAZY_LINK_PASSES = 6  # extra passes that only link newly bright sources
 
@@ -319,7 +320,7 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     # a partly enclosed leaf's links were traced from points mostly inside: their
     # visibility says nothing about its points outside
     direct = gather.transfer(root, bary, lambda pp, q, fv: parts.append((pp, q, fv)),
-                             link_visibility=~part[owner])
+                             link_visibility=~part[owner], descend=LEAF_DESCEND)
     pp, q, fv = (np.concatenate([p[i] for p in parts]) if parts else np.zeros(0, np.int64)
                  for i in range(3))
     keep = fv > 0

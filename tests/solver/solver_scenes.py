@@ -45,3 +45,31 @@ def point_to_parallel_rectangle(px, py, h, x0, x1, y0, y1):
             + np.abs(B) / np.sqrt(1 + B * B) * np.arctan(np.abs(A) / np.sqrt(1 + B * B)))
     return (corner(x1 - px, y1 - py) - corner(x0 - px, y1 - py)
             - corner(x1 - px, y0 - py) + corner(x0 - px, y0 - py))
+
+
+def point_to_polygon(p, n, poly) -> float:
+    """Unoccluded form factor from a differential area at p with unit normal n to a planar
+    convex polygon (m,3) lying wholly in front of it (Lambert's contour formula):
+    F = 1/(2 pi) sum_i angle(R_i, R_i+1) n . unit(R_i x R_i+1), R_i = poly_i - p,
+    with the polygon wound so that the sum is positive."""
+    R = np.asarray(poly, float) - np.asarray(p, float)
+    total = 0.0
+    for a, b in zip(R, np.roll(R, -1, 0)):
+        c = np.cross(a, b)
+        ang = np.arctan2(np.linalg.norm(c), a @ b)
+        total += ang * (np.asarray(n, float) @ c) / np.linalg.norm(c)
+    return abs(total) / (2 * np.pi)
+
+
+def open_box(lo, hi, n: int = 2) -> np.ndarray:
+    """The four sides and the top of the box [lo, hi] (no bottom: it stands on something),
+    n x n quads per face, outward front faces, as (10 n^2, 3, 3)."""
+    (x0, y0, z0), (x1, y1, z1) = lo, hi
+    dx, dy, dz = (x1 - x0, 0, 0), (0, y1 - y0, 0), (0, 0, z1 - z0)
+    return np.concatenate([
+        grid(n, (x0, y0, z0), dx, dz),            # y = y0, front -y
+        grid(n, (x1, y1, z0), (x0 - x1, 0, 0), dz),   # y = y1, front +y
+        grid(n, (x0, y1, z0), (0, y0 - y1, 0), dz),   # x = x0, front -x
+        grid(n, (x1, y0, z0), dy, dz),            # x = x1, front +x
+        grid(n, (x0, y0, z1), dx, dy),            # top, front +z
+    ])

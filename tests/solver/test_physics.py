@@ -3,9 +3,10 @@ import numpy as np
 import pytest
 
 from solver import Lights, SolverScene, SolverSettings, solve
+from solver.geometry import barycentric
 from solver.visibility import Occluders
 
-from solver_scenes import grid, point_to_parallel_rectangle
+from solver_scenes import grid, open_box, point_to_parallel_rectangle, point_to_polygon
 
 
 def _cube(n=2):
@@ -178,3 +179,43 @@ def test_rectangle_light_normalize_off_and_exposure():
     F = point_to_parallel_rectangle(p[:, 0], p[:, 1], h, -0.4, 0.4, -0.2, 0.2)
     ok = _interior(p)
     np.testing.assert_allclose(v[ok, 0], (L * F)[ok], rtol=0.01)
+
+
+@pytest.mark.parametrize("preset", ["DRAFT", "MEDIUM"])
+def test_box_side_at_its_foot_on_a_sunlit_floor(preset):
+    """A black box standing on a grey floor (rho 0.5) under a sun that lights the floor,
+    and the box's side y = -0.5 at a grazing angle, and casts the box's shadow behind it:
+    the floor in front of the side radiates rho E_floor / pi uniformly, so the side's E/pi
+    is (E_side + rho E_floor F) / pi, F the form factor to that floor rectangle -- down to
+    the contact line, where the floor element the box stands on is mostly inside the box.
+    Its light comes from its exposed sliver only (sources divided by their exposed
+    fraction, parents' fractions the unclamped mean of their children's), and a point far
+    nearer that element than its own element's centre gathers from the element's
+    children."""
+    d = np.array([0.2, 0.1, -1.0])
+    d /= np.linalg.norm(d)
+    S, rho = 3.0, 0.5
+    floor = grid(7, (-2, -2, 0), (4, 0, 0), (0, 4, 0))
+    box = open_box((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0), n=4)
+    T = np.concatenate([floor, box])
+    nf = len(floor)
+    sc = SolverScene.build(T, rho=np.r_[np.full(nf, rho), np.zeros(len(box))][:, None]
+                           * np.ones(3), object_id=np.r_[np.zeros(nf), np.ones(len(box))],
+                           lights=Lights.from_list([dict(kind="SUN", direction=d, energy=S)]))
+    sol = solve(sc, SolverSettings.preset(preset))
+    # points on the side y = -0.5 (front -y): the triangles of the box's first face
+    side = nf + np.arange(2 * 16)
+    hs = np.array([0.003, 0.01, 0.03, 0.1, 0.4])
+    P = np.array([(x, -0.5, h) for x in (-0.37, 0.13, 0.29) for h in hs])
+    t = T[side]
+    tri_of, bary = [], []
+    for p in P:
+        b = barycentric(np.repeat(p[None], len(t), 0), t[:, 0], t[:, 1], t[:, 2])
+        j = int(np.argmax(b.min(1)))
+        tri_of.append(side[j])
+        bary.append(b[j])
+    got = sol.evaluate(np.array(tri_of), np.array(bary))[:, 0]
+    front = [(-2, -2, 0), (2, -2, 0), (2, -0.5, 0), (-2, -0.5, 0)]
+    F = np.array([point_to_polygon(p, (0, -1, 0), front) for p in P])
+    want = S * (d[1] + rho * -d[2] * F) / np.pi
+    np.testing.assert_allclose(got, want, rtol=0.03)

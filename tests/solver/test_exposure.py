@@ -1,0 +1,75 @@
+"""Sources partly inside a closed object (the floor under a box's edge) and sources much
+nearer an output point than the receiver element holding their link: the pieces of the
+solver that keep a contact line right, each against a closed form."""
+import numpy as np
+
+from solver import Lights
+from solver.final_gather import FinalGather
+from solver.gather import solve_system
+from solver.hierarchy import Hierarchy
+from solver.refine import Links
+from solver.visibility import Occluders
+
+from solver_scenes import point_to_polygon
+
+
+def _one_root(tri, rho=0.5, Be=0.0):
+    tri = np.asarray(tri, float)[None]
+    return Hierarchy(tri, np.full((1, 3), rho), np.full((1, 3), Be), np.ones(1))
+
+
+def test_parent_exposure_is_the_unclamped_mean_of_its_childrens():
+    H = _one_root([(0, 0, 0), (1, 0, 0), (0, 1, 0)])
+    H.ensure_children(np.array([0]))
+    kids = H.children(np.array([0]))[0]
+    # one child a quarter outside, three wholly inside (clamped to MIN_EXPOSURE as
+    # divisors, but 0 in the mean)
+    H.set_exposure(kids, np.array([4, 0, 0, 0]), 16)
+    H.pull_exposure()
+    assert H.exposed_fraction()[0] == 0.25 / 4
+    assert H.exposure[kids[1]] == Hierarchy.MIN_EXPOSURE
+
+
+def test_a_partly_enclosed_emitter_emits_from_its_exposed_part_only():
+    """B / exposure -- what others see -- is the emitted radiosity, not 1/e of it."""
+    H = _one_root([(0, 0, 0), (1, 0, 0), (0, 1, 0)], rho=0.0, Be=2.0)
+    H.set_exposure(np.array([0]), np.array([3]), 12)
+    solve_system(H, Links(), np.zeros((1, 3)), 1e-9, 10)
+    np.testing.assert_allclose(H.B[0] / H.exposure[0], 2.0)
+
+
+def test_a_near_point_gathers_from_the_source_elements_children():
+    """A link accepted at a receiver element states the source's light on average; a point
+    of that element can be much nearer one part of the source (a box's foot beside the
+    floor element it stands on). The point's gather descends to the source's children
+    where their light is large, and sums their exact form factors times their own
+    radiosities: sum_c F(x -> c) B_c / pi against Lambert's formula per child."""
+    # source: a floor triangle; receiver: a wall triangle standing on its edge
+    src = [(0, 0, 0), (1, 0, 0), (0, 1, 0)]
+    wall = [(0, 0, 0), (0, 1, 0), (0, 0, 1)]             # x = 0, front +x
+    tri = np.array([src, wall], float)
+    H = Hierarchy(tri, np.full((2, 3), 0.5), np.zeros((2, 3)), np.ones(2))
+    H.ensure_children(np.array([0]))
+    kids = H.children(np.array([0]))[0]
+    Bk = np.array([1.0, 4.0, 2.0, 8.0])
+    H.B[kids] = Bk[:, None]
+    H.B[0] = Bk.mean()                                    # the parent is their mean
+    links = Links(recv=np.array([1]), src=np.array([0]), F=np.array([0.1]),
+                  kernel=np.zeros(1), V=np.ones(1))
+    occ = Occluders(np.zeros((0, 3, 3)))
+    x = np.array([0.0, 0.3, 0.02])                       # 2 cm above the floor
+    bary = np.array([[0.68, 0.3, 0.02]])                  # (wall corners) -> x
+    assert np.allclose(bary @ tri[1], x)
+    n = np.array([1.0, 0, 0])
+    xi = x + 1e-4 * (H.centre[1] - x)       # the gather's point moves a hair to its centre
+    got = {}
+    for bright in (1e-6, 1e9):              # descend where F B exceeds it, or never
+        g = FinalGather(H, links, Lights.empty(), occ, rays=4, light_samples=1, seed=0,
+                        bright=bright)
+        got[bright] = g.irradiance(np.array([1]), bary)[0, 0] / np.pi
+    by_child = sum(point_to_polygon(xi, n, H.tri[c]) * b for c, b in zip(kids, Bk)) / np.pi
+    by_mean = point_to_polygon(xi, n, H.tri[0]) * Bk.mean() / np.pi
+    np.testing.assert_allclose(got[1e-6], by_child, rtol=1e-6)
+    np.testing.assert_allclose(got[1e9], by_mean, rtol=1e-6)
+    # the child at the point's foot is not the mean: the parent's average is far off
+    assert abs(by_child / by_mean - 1) > 0.1
