@@ -116,8 +116,15 @@ def sample_in_front(x: np.ndarray, nx: np.ndarray, tri: np.ndarray, samples: int
     then all count, instead of most of them falling behind and leaving none."""
     k = len(tri)
     d = np.einsum("kcx,kx->kc", tri - x[:, None, :], nx)
+    npos = (d > 0).sum(1)
+    pick = rng.random((k, samples))
+    b = sample_bary(k, samples, rng)
+    out = points_at(tri, b)           # rows wholly in front (or behind): the triangle
+    part = np.flatnonzero((npos == 1) | (npos == 2))
+    if len(part) == 0:
+        return out
+    tri, d, npos, pick, b = tri[part], d[part], npos[part], pick[part], b[part]
     pos = d > 0
-    npos = pos.sum(1)
     # roll each triangle so that its odd corner comes first: the one in front when one
     # is, the one behind when two are
     odd = np.where(npos == 1, np.argmax(pos, 1), np.argmin(pos, 1))
@@ -132,16 +139,14 @@ def sample_in_front(x: np.ndarray, nx: np.ndarray, tri: np.ndarray, samples: int
 
     p01 = cut(v0, v1, dv[:, 0], dv[:, 1])
     p02 = cut(v0, v2, dv[:, 0], dv[:, 2])
-    T1, T2 = tri.copy(), np.repeat(tri[:, :1], 3, 1)   # npos 0 or 3: the triangle
-    one, two = npos == 1, npos == 2
-    T1[one] = np.stack([v0, p01, p02], 1)[one]
-    T1[two] = np.stack([p01, v1, v2], 1)[two]
-    T2[two] = np.stack([p01, v2, p02], 1)[two]
+    one = (npos == 1)[:, None, None]
+    T1 = np.where(one, np.stack([v0, p01, p02], 1), np.stack([p01, v1, v2], 1))
+    T2 = np.where(one, np.repeat(v0[:, None], 3, 1), np.stack([p01, v2, p02], 1))
     a1 = np.linalg.norm(cross_normals(T1), axis=1)
     a2 = np.linalg.norm(cross_normals(T2), axis=1)
-    second = rng.random((k, samples)) * np.maximum(a1 + a2, 1e-300)[:, None] >= a1[:, None]
-    b = sample_bary(k, samples, rng)
-    return np.where(second[..., None], points_at(T2, b), points_at(T1, b))
+    second = pick * np.maximum(a1 + a2, 1e-300)[:, None] >= a1[:, None]
+    out[part] = np.where(second[..., None], points_at(T2, b), points_at(T1, b))
+    return out
 
 
 def points_at(tri: np.ndarray, bary: np.ndarray) -> np.ndarray:

@@ -291,11 +291,12 @@ def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray
     not dilute it. A source point inside a closed object is blocked by it, and the
     element's radiosity is spread over its exposed part only (Hierarchy.exposure, from
     its own probe rays), so the two agree."""
-    in_front = np.einsum("kjx,kx->kj", y - x, nx) > 0
+    in_front = np.matmul(y - x, nx[:, :, None])[..., 0] > 0   # einsum is 3x slower
     go = traced & in_front
     vis = np.zeros(x.shape[:2])
-    rows = np.nonzero(go)[0]
-    vis[go] = occ.segments_visible(x[go], y[go], nx[rows], H.normal[q][rows])
+    rows, cols = np.nonzero(go)
+    vis[rows, cols] = occ.segments_visible(x[rows, cols], y[rows, cols], nx[rows],
+                                           H.normal[q[rows]])
     return vis, np.maximum(in_front.sum(1), 1)
 
 
