@@ -2,7 +2,7 @@
 
     python benchmarks/lightmap.py [--densities 64 128 256] [--preset DRAFT] [--grid 8]
                                   [--samples 16 64 256] [--reference-samples 1024]
-                                  [--spacing 1 2 4] [--reference-only]
+                                  [--spacing 1 2 4] [--reference-only] [--reference-chunk 256]
                                   [--reference-cache ~/.cache/radiosity-baker/lightmap-reference]
 
 For each density (texels per metre): seconds of unwrap, rasterise, evaluate, dilate, save of
@@ -19,9 +19,12 @@ lightmap bake at least 10x faster than Cycles at equal error. With several ``--s
 values (``lightmap_sample_spacing``), each is baked (solve included) and compared with the
 same Cycles reference and ladder.
 
-The reference (hours of both cores at 256 texels/m and 1024 spp) is cached under the user's
-cache dir, keyed by grid, density, samples and a hash of the UVs (xatlas is deterministic,
-so a later run with the same code reuses it; a changed unwrap makes a new one).
+The reference (hours of both cores at 256 texels/m and 1024 spp) is the mean of independent
+bakes of ``--reference-chunk`` samples each (seeds 1000, 1001, ...; the mean of four
+256-spp bakes is a 1024-spp bake), each cached under the user's cache dir as soon as it is
+done, keyed by grid, density, chunk samples, seed and a hash of the UVs (xatlas is
+deterministic, so a later run with the same code reuses them; a changed unwrap makes new
+ones): an interrupted run loses one chunk at most.
 ``--reference-only`` makes the references and stops (run it niced in the background, then
 time the rest on a quiet machine).
 
@@ -98,6 +101,8 @@ def main() -> None:
     ap.add_argument("--reference-samples", type=int, default=1024)
     ap.add_argument("--spacing", type=float, nargs="+", default=[1.0],
                     help="lightmap_sample_spacing: texels between evaluations (0 = every texel)")
+    ap.add_argument("--reference-chunk", type=int, default=256,
+                    help="samples per cached reference bake (the reference is their mean)")
     ap.add_argument("--reference-only", action="store_true",
                     help="make (or check) the cached references and stop")
     ap.add_argument("--reference-cache", type=Path,
@@ -147,12 +152,17 @@ def main() -> None:
             masks[target.mesh.name] = r.mask()
         images = {n: bpy.data.images[f"Lightmap {n}"] for n in names}
         meshes = {n: objs[n] for n in names}
-        ref, t_ref = cached_reference(
-            args.reference_cache / f"cornell_g{args.grid}_d{density:g}_"
-                                   f"n{args.reference_samples}.npz",
+        chunk = min(args.reference_chunk, args.reference_samples)
+        if args.reference_samples % chunk:
+            raise SystemExit("--reference-samples must be a multiple of --reference-chunk")
+        parts = [cached_reference(
+            args.reference_cache / f"cornell_g{args.grid}_d{density:g}_n{chunk}_s{seed}.npz",
             uv_hash.hexdigest(),
-            lambda: cref.image_bake(bpy.context.scene, meshes, images,
-                                    args.reference_samples, seed=0))
+            lambda seed=seed: cref.image_bake(bpy.context.scene, meshes, images, chunk,
+                                              seed=seed))
+            for seed in range(1000, 1000 + args.reference_samples // chunk)]
+        ref = {n: np.mean([p[0][n] for p in parts], 0) for n in names}
+        t_ref = sum(p[1] for p in parts)
         if args.reference_only:
             print(f"{density:g} texels/m: reference of {args.reference_samples} spp "
                   f"({t_ref:.0f} s) in {args.reference_cache}", flush=True)
