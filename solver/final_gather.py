@@ -4,7 +4,10 @@ A point on a leaf receives light through the links of its leaf and of every ance
 hierarchy's form factor matrix, §3.2). Instead of the leaf's average, the final gather
 re-evaluates those links *at the point*: the exact point-to-triangle form factor (the source
 clipped to the point's hemisphere), times the visibility of shadow rays from the point,
-times the source's solved radiosity — plus the analytic lights evaluated at the point. The result
+times the source's solved radiosity — plus the analytic lights evaluated at the point. A
+source that brings the point more than the BF threshold is replaced by its children, down
+to the leaves (the link was judged from the receiver element as a whole; the point may lie
+at the source's very edge, as a box's foot beside the floor element it stands on). The result
 is a function of position only, so vertex colours and texels have no seams at element
 boundaries and shadow edges are as sharp as the output points are dense. A point on a crease
 takes the limit from inside its own surface (as Cycles' vertex bake does).
@@ -30,10 +33,18 @@ EMITTER_RAYS = 4        # times the shadow rays, per point and bright emitting s
 INSET = 1e-4            # of the way from an output point to its leaf's centre
 
 
+def _ray_counts(budget: np.ndarray) -> np.ndarray:
+    """Shadow rays per pair from a (fractional) budget: the nearest power of two, at least
+    one (few distinct counts, so the pairs trace in a few array batches)."""
+    return np.exp2(np.round(np.log2(np.maximum(budget, 1.0)))).astype(np.int64)
+
+
 class FinalGather:
     def __init__(self, H: Hierarchy, links: Links, lights: Lights, occ: Occluders,
                  rays: int, light_samples: int, seed: int, tick=None, threads: int = 1,
-                 bright: float = 0.0):
+                 *, bright: float):
+        """``bright``: the solve's BF threshold (W/m^2): a pair bringing a point more gets
+        more rays (an emitter) or descends to the source's children (``transfer``)."""
         self.H, self.lights, self.occ, self.tick, self.threads = H, lights, occ, tick, threads
         self.bright = bright
         self.rays, self.light_samples, self.seed = rays, light_samples, seed
@@ -119,27 +130,30 @@ class FinalGather:
             pl = pair_link[s:s + BATCH_PAIRS]
             pp, q = pair_pt[s:s + BATCH_PAIRS], self.src[pl]
             f = point_to_clipped_triangle(x[pp][:, None, :], n[pp], H.tri[q], H.normal[q])[:, 0]
-            if np.isfinite(descend):
-                pp, q, f, pl = self._descend(x, n, pp, q, f, pl, descend * self.bright)
             # shadow rays from the point itself; direct light gets more (its penumbrae are
             # what a viewer sees first) where it is bright: an emitter sending the point
             # more than ``bright`` (the refinement's BF threshold) -- a lamp three rooms
-            # away gets the rays of any other source. Reusing a link's own visibility where it was all or
-            # nothing was tried: 2.6 s instead of 4.4 s on the DRAFT Cornell box, but the
-            # MEDIUM bake's per-vertex error rose from 6.9 % to 9.4 %
-            vis = np.zeros(len(pp))
+            # away gets the rays of any other source. Reusing a link's own visibility where
+            # it was all or nothing was tried: 2.6 s instead of 4.4 s on the DRAFT Cornell
+            # box, but the MEDIUM bake's per-vertex error rose from 6.9 % to 9.4 %
             emitter = (H.Be[q].max(1) > 0) & (f * H.B[q].max(1) > self.bright)
+            budget = np.where(emitter, float(K * EMITTER_RAYS), float(K))
+            if np.isfinite(descend):
+                pp, q, f, pl, budget = self._descend(x, n, pp, q, f, pl, budget,
+                                                     descend * self.bright)
+            rays = _ray_counts(budget)
+            vis = np.zeros(len(pp))
             trace = np.ones(len(pp), bool)
             if reuse.any():
                 vl = self.V[pl]
                 known = ((vl == 0.0) | (vl == 1.0)) & reuse[pp]
                 vis[known], trace = vl[known], ~known
-            for sel, rays in ((emitter & trace, K * EMITTER_RAYS), (~emitter & trace, K)):
-                lit = np.flatnonzero((f > 0) & sel)
+            for r in np.unique(rays):
+                lit = np.flatnonzero((f > 0) & trace & (rays == r))
                 if len(lit) == 0:
                     continue
-                y = sample_in_front(x[pp[lit]], n[pp[lit]], H.tri[q[lit]], rays, rng)
-                xa = np.repeat(x[pp[lit]][:, None], rays, 1)
+                y = sample_in_front(x[pp[lit]], n[pp[lit]], H.tri[q[lit]], int(r), rng)
+                xa = np.repeat(x[pp[lit]][:, None], r, 1)
                 v, front = sample_visibility(H, self.occ, q[lit], xa, n[pp[lit]], y,
                                              np.ones(y.shape[:2], bool))
                 vis[lit] = v.sum(1) / front
@@ -155,27 +169,35 @@ class FinalGather:
             out += self.direct(x, n)
         return out
 
-    def _descend(self, x, n, pp, q, f, pl, threshold):
+    def _descend(self, x, n, pp, q, f, pl, budget, threshold):
         """Replace (point, source) pairs that bring the point more than ``threshold`` (a
-        multiple of the refinement's BF threshold) by the source's children, level by level down to the
-        leaves: the link was accepted for the receiver's element, but a point can be much
-        nearer the source than the element's centre (a box's foot beside the floor
-        element it stands on: that element's mean radiosity is not the floor's at the
-        foot). Descended pairs keep their link's row in ``pl``: where its rays found the
-        whole parent visible (or hidden) so are its children."""
+        multiple of the refinement's BF threshold) by the source's children, level by
+        level down to the leaves: the link was accepted for the receiver's element, but a
+        point can be much nearer the source than the element's centre (a box's foot
+        beside the floor element it stands on: that element's mean radiosity is not the
+        floor's at the foot). A pair's shadow-ray ``budget`` is shared among its children
+        in proportion to what each brings (so descending costs no more rays). Descended
+        pairs keep their link's row in ``pl``: where its rays found the whole parent
+        visible (or hidden) so are its children."""
         H = self.H
         out = []
         while True:
-            big = (H.first_child[q] >= 0) & (f * (H.B[q].max(1) / H.exposure[q]) > threshold)
+            light = f * (H.B[q].max(1) / H.exposure[q])
+            big = (H.first_child[q] >= 0) & (light > threshold)
             if not big.any():
                 break
-            out.append((pp[~big], q[~big], f[~big], pl[~big]))
+            out.append((pp[~big], q[~big], f[~big], pl[~big], budget[~big]))
             pp, pl = np.repeat(pp[big], 4), np.repeat(pl[big], 4)
+            parent_budget = np.repeat(budget[big], 4)
             q = (H.first_child[q[big]][:, None] + np.arange(4)).ravel()
             f = point_to_clipped_triangle(x[pp][:, None, :], n[pp], H.tri[q], H.normal[q])[:, 0]
+            share = (f * (H.B[q].max(1) / H.exposure[q])).reshape(-1, 4)
+            tot = share.sum(1, keepdims=True)
+            share = np.where(tot > 0, share / np.where(tot > 0, tot, 1.0), 0.25).ravel()
+            budget = parent_budget * share
         if not out:
-            return pp, q, f, pl
-        out.append((pp, q, f, pl))
+            return pp, q, f, pl, budget
+        out.append((pp, q, f, pl, budget))
         return tuple(np.concatenate(a) for a in zip(*out))
 
     def direct(self, x: np.ndarray, n: np.ndarray) -> np.ndarray:

@@ -940,7 +940,7 @@ def _full_resolution_gather(r: _Result, occ: Occluders, tri: np.ndarray, bary: n
     st = ctx.settings
     rays0 = occ.rays
     g = FinalGather(H2, sol.links, sol.scene.lights, occ, st.shadow_rays, st.light_samples,
-                    st.seed, threads=max(1, int(st.threads)))
+                    st.seed, threads=max(1, int(st.threads)), bright=sol.gather.bright)
     E = g.irradiance(H.n + np.arange(k), bary)
     phases, counts = sol.report["phases"], sol.report["counts"]
     phases["evaluate"] = phases.get("evaluate", 0.0) + time.perf_counter() - t0

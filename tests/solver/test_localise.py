@@ -48,19 +48,35 @@ def test_localised_values_are_finite_and_non_negative(one_chair):
     assert np.isfinite(v).all() and (v >= 0).all()
 
 
-@pytest.mark.xfail(strict=True, reason="issue 4: per-vertex RMS vs HIERARCHICAL above the "
-                   "contact points is ~12 % at DRAFT (HIERARCHICAL's own seed-to-seed noise "
-                   "there: 9 %) and 5.4 % at MEDIUM (noise 1.9 %; 7 % on the wheels' lowest "
-                   "9 cm, 2.6-4.4 % above); target 5 %")
-def test_localised_per_vertex_within_5_percent_of_hierarchical(one_chair):
-    scene, hier, loc, _ = one_chair
+def _rms_above_contact(scene, a, b):
+    """Per-corner RMS relative difference of E/pi (brightest channel) on the chair, above
+    its wheels' contact points with the floor."""
     m = scene.object_id == 1
     p = scene.triangles[m].reshape(-1, 3)
-    a = loc.corner_values()[m].reshape(-1, 3).max(1)
-    b = hier.corner_values()[m].reshape(-1, 3).max(1)
+    a, b = a[m].reshape(-1, 3).max(1), b[m].reshape(-1, 3).max(1)
     rel = (a - b) / np.maximum(b, 1e-2 * b.max())
-    keep = p[:, 2] > 0.01  # above the wheels' contact points with the floor
-    assert np.sqrt(np.mean(rel[keep] ** 2)) < 0.05
+    keep = p[:, 2] > 0.01
+    return float(np.sqrt(np.mean(rel[keep] ** 2)))
+
+
+@pytest.mark.xfail(strict=True, reason="issue 4: at DRAFT the per-vertex RMS vs HIERARCHICAL "
+                   "above the contact points is 16 % (HIERARCHICAL's own seed-to-seed noise: "
+                   "7 %; the wheels' lowest 4 cm: 31 %, where each solve's floor leaves, "
+                   "triangulated differently around the cut footprint, are several cm wide); "
+                   "target 5 %, met at MEDIUM (the test below)")
+def test_localised_per_vertex_within_5_percent_of_hierarchical_at_draft(one_chair):
+    scene, hier, loc, _ = one_chair
+    assert _rms_above_contact(scene, loc.corner_values(), hier.corner_values()) < 0.05
+
+
+def test_localised_per_vertex_within_5_percent_of_hierarchical():
+    """At the default quality (MEDIUM): 4.5 % (HIERARCHICAL with another seed: 2.9 %), the
+    localised solve about 5x faster. Total reflected flux as at DRAFT."""
+    scene, _ = to_solver_scene(chairs_scene(1, seed=1))
+    st = SolverSettings.preset("MEDIUM", threads=2)
+    hier, loc = solve(scene, st), solve_localised(scene, st)
+    assert _rms_above_contact(scene, loc.corner_values(), hier.corner_values()) < 0.05
+    assert abs(loc.flux()["reflected"].max() / hier.flux()["reflected"].max() - 1) < 0.02
 
 
 def test_chairs_apart_are_one_cluster_each():
