@@ -70,7 +70,7 @@ def test_localised_per_vertex_within_5_percent_of_hierarchical_at_draft(one_chai
 
 
 def test_localised_per_vertex_within_5_percent_of_hierarchical():
-    """At the default quality (MEDIUM): 4.5 % (HIERARCHICAL with another seed: 2.9 %), the
+    """At the default quality (MEDIUM): 4.7 % (HIERARCHICAL with another seed: 2.9 %), the
     localised solve about 5x faster. Total reflected flux as at DRAFT."""
     scene, _ = to_solver_scene(chairs_scene(1, seed=1))
     st = SolverSettings.preset("MEDIUM", threads=2)
