@@ -36,7 +36,8 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
    - every cluster sub-scene, in parallel: its members and its footprint pieces as
      receivers, the rest of the environment as occluders, and the environment's solved
      radiosity as **fixed emitters** (a cut through its hierarchy of at most
-     :data:`FIXED_EMITTERS` elements, each a triangle emitting its B / pi from the front) — the light the thesis's detached
+     :data:`FIXED_EMITTERS` elements, fine near the cluster and coarse far from it, each a
+     triangle emitting its B / pi from the front) — the light the thesis's detached
      clusters lost;
    - a **shell proxy** of every cluster: the 12 triangles of its box (grown by
      :data:`PROXY_GROWTH`), each face emitting, Lambertian, the part of the light the
@@ -99,7 +100,8 @@ from .solve import Reference, _bary3, _locate_csr, check_scene, scene_reference,
 from .surfaces import _locate_corners, _row_ids, connected_components, find_regions
 from .visibility import Occluders
 
-FIXED_EMITTERS = 32      # at most this many fixed emitters stand for a solved environment
+FIXED_EMITTERS = 1024    # at most this many fixed emitters stand for a solved environment
+FIXED_EMITTER_ANGLE = 0.5   # ... each at most this size for its distance from the cluster
 PROXY_GROWTH = 1e-2      # proxy boxes are grown by this fraction of their diagonal
 REST_TOL = 0.02          # an object rests on another within this fraction of the lower's height
 COUPLING_ROUNDS = 4      # at most this many environment <-> cluster exchanges after the first
@@ -451,7 +453,7 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
         return _Result(H=np.zeros((n, 3, 3)), evaluate=lambda r, b: np.zeros((len(r), 3)),
                        flux=_sum_flux(), escape=np.zeros((6, 3)),
                        node=dict(name=name, kind="solve", surfaces=0, seconds=0.0),
-                       fixed=lambda keep: (np.zeros((0, 3, 3)), np.zeros((0, 3))))
+                       fixed=lambda keep, lo, hi: (np.zeros((0, 3, 3)), np.zeros((0, 3))))
     sol = solve(scene, ctx.settings, cancel=ctx.cancelled.is_set, reference=ctx.ref,
                 checks=False)
     ctx.solves += 1
@@ -472,7 +474,8 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
                 counts={k: rep["counts"][k] for k in ("roots", "elements", "links", "rays")},
                 capped=bool(rep["counts"].get("refinement_capped", False)))
     return _Result(H=H, evaluate=evaluate, flux=flux, escape=esc, node=node,
-                   fixed=lambda keep: _fixed_emitters(sol, keep), solution=sol)
+                   fixed=lambda keep, lo, hi: _fixed_emitters(sol, keep, lo, hi),
+                   solution=sol)
 
 
 def _escape(sol, objects: np.ndarray) -> np.ndarray:
@@ -520,11 +523,20 @@ def _proxy(lo, hi, escape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return _box_triangles(lo, hi), np.repeat(escape / (np.pi * face_area[:, None]), 2, 0)
 
 
-def _fixed_emitters(sol, keep_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The solved radiosity of a (sub-)environment as emitting triangles: a cut through its
-    hierarchy on the roots of ``keep_rows`` — the deepest level whose elements (or leaves
-    above it) number at most :data:`FIXED_EMITTERS` (the roots if they alone are more) —
-    each element with L = B / pi, its mean radiosity (B includes emission)."""
+def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The solved radiosity of a (sub-)environment as emitting triangles, for the cluster
+    in the box [box_min, box_max]: a cut through its hierarchy on the roots of
+    ``keep_rows``, top down, an element split into its children while its size (the
+    radius of its corners about its centre) exceeds :data:`FIXED_EMITTER_ANGLE` times its
+    centre's distance from the box, to :data:`FIXED_EMITTERS` elements at most; each
+    element with L = B / (pi e), its mean radiosity over its exposed part (B includes
+    emission). Elements near the cluster are then fine (the floor in the cluster's own
+    penumbra beside its footprint), far ones coarse. A cut by count alone (the deepest
+    level with at most 32 elements) spread the bright floor's light over the dark floor
+    beside the cluster: the chair's seat and back 2-3 % off the one-solve bake at
+    MEDIUM. The exposed part: an element partly under an object emits B / e, the object
+    hiding the rest, so the light that leaves is B A, as in the environment's solve."""
     Hh = sol.hierarchy
     src = sol.root_source
     keep = np.zeros(sol.scene.n_triangles, bool)
@@ -532,15 +544,25 @@ def _fixed_emitters(sol, keep_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     keep_root = np.zeros(len(src), bool)
     keep_root[src >= 0] = keep[src[src >= 0]]
     on = keep_root[Hh.root] & (Hh.B.max(1) > 0)
-    leaf = Hh.first_child < 0
-    sel = on & (Hh.level == 0)
-    for lev in range(1, int(Hh.level.max(initial=0)) + 1):
-        nxt = on & ((Hh.level == lev) | ((Hh.level < lev) & leaf))
-        if nxt.sum() > FIXED_EMITTERS:
-            break
-        sel = nxt
-    e = np.flatnonzero(sel)
-    return Hh.tri[e], Hh.B[e] / np.pi
+    sel = np.flatnonzero(on & (Hh.level == 0))
+    done = []
+    count = len(sel)
+    while len(sel):
+        c = Hh.centre[sel]
+        size = np.linalg.norm(Hh.tri[sel] - c[:, None], axis=2).max(1)
+        dist = np.linalg.norm(np.maximum(np.maximum(box_min - c, c - box_max), 0.0), axis=1)
+        split = (Hh.first_child[sel] >= 0) & (size > FIXED_EMITTER_ANGLE * dist)
+        if count + 3 * int(split.sum()) > FIXED_EMITTERS:   # the nearest first, to the cap
+            order = np.argsort(dist[split] - size[split], kind="stable")
+            room = max(0, (FIXED_EMITTERS - count) // 3)
+            part = np.flatnonzero(split)[order[room:]]
+            split[part] = False
+        done.append(sel[~split])
+        kids = Hh.children(sel[split]).ravel()
+        count += 3 * int(split.sum())
+        sel = kids[on[kids]]
+    e = np.concatenate(done) if done else sel
+    return Hh.tri[e], Hh.B[e] / (np.pi * Hh.exposure[e][:, None])
 
 
 def _supports(scene: SolverScene, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -699,7 +721,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                if ctx.settings.use_lod else None)
     jobs = []
     for k in range(c):
-        fixed = res_env.fixed(keep_for(k)) if ctx.settings.coupling else no_light
+        fixed = (res_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k])
+                 if ctx.settings.coupling else no_light)
         sub, sub_own, sub_obj, nm = cluster_scene(k, fixed, scene.lights.take(sp.lights[:, k]), False)
         sub_env = cast = None
         if depth > 0:
@@ -774,7 +797,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             rounds.append(dict(proxy_W=pf.tolist(), environment=d_env.node))
             if rnd == COUPLING_ROUNDS - 1:
                 break
-            djobs = [cluster_scene(k, d_env.fixed(keep_for(k)), Lights.empty(), True)
+            djobs = [cluster_scene(k, d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k]),
+                                   Lights.empty(), True)
                      for k in range(c)]
             new = _map(ctx, lambda kj: on_members(kj[0], *kj[1][:3], f"{name}/coupling"),
                        list(enumerate(djobs)))

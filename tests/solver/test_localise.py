@@ -61,7 +61,7 @@ def _rms_above_contact(scene, a, b):
 
 @pytest.mark.xfail(strict=True, reason="issue 4: at DRAFT the per-vertex RMS vs HIERARCHICAL "
                    "above the contact points is 16 % (HIERARCHICAL's own seed-to-seed noise: "
-                   "7 %; the wheels' lowest 4 cm: 31 %, where each solve's floor leaves, "
+                   "7 %; the wheels' lowest 4 cm: 30 %, where each solve's floor leaves, "
                    "triangulated differently around the cut footprint, are several cm wide); "
                    "target 5 %, met at MEDIUM (the test below)")
 def test_localised_per_vertex_within_5_percent_of_hierarchical_at_draft(one_chair):
@@ -70,7 +70,7 @@ def test_localised_per_vertex_within_5_percent_of_hierarchical_at_draft(one_chai
 
 
 def test_localised_per_vertex_within_5_percent_of_hierarchical():
-    """At the default quality (MEDIUM): 4.7 % (HIERARCHICAL with another seed: 2.9 %), the
+    """At the default quality (MEDIUM): 3.6 % (HIERARCHICAL with another seed: 2.9 %), the
     localised solve about 5x faster. Total reflected flux as at DRAFT."""
     scene, _ = to_solver_scene(chairs_scene(1, seed=1))
     st = SolverSettings.preset("MEDIUM", threads=2)
