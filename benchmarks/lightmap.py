@@ -48,6 +48,8 @@ sys.path.insert(0, str(REPO / "scripts"))
 
 import importlib.util  # noqa: E402
 
+# the user's cache, before the private profile points HOME elsewhere
+USER_CACHE = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
 spec = importlib.util.spec_from_file_location("rb_profile", REPO / "scripts" / "profile.py")
 rb_profile = importlib.util.module_from_spec(spec)
 sys.modules["rb_profile"] = rb_profile
@@ -106,7 +108,7 @@ def main() -> None:
     ap.add_argument("--reference-only", action="store_true",
                     help="make (or check) the cached references and stop")
     ap.add_argument("--reference-cache", type=Path,
-                    default=Path.home() / ".cache" / "radiosity-baker" / "lightmap-reference")
+                    default=USER_CACHE / "radiosity-baker" / "lightmap-reference")
     args = ap.parse_args()
     addon = rb_profile.install_extension(rb_profile.build_zip())
     mod = lambda n: importlib.import_module(f"{addon.__name__}.{n}")  # noqa: E731
