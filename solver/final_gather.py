@@ -73,7 +73,7 @@ class FinalGather:
         out = np.zeros((len(root), 3))
 
         def add(pp, q, fv):
-            contrib = fv[:, None] * H.B[q] / H.exposure[q][:, None]
+            contrib = fv[:, None] * H.exposed_B(q)
             for ch in range(3):
                 out[:, ch] += np.bincount(pp, contrib[:, ch], minlength=len(root))
 
@@ -181,8 +181,8 @@ class FinalGather:
         visible (or hidden) so are its children."""
         H = self.H
         out = []
+        light = f * H.exposed_B(q).max(1)
         while True:
-            light = f * (H.B[q].max(1) / H.exposure[q])
             big = (H.first_child[q] >= 0) & (light > threshold)
             if not big.any():
                 break
@@ -191,7 +191,8 @@ class FinalGather:
             parent_budget = np.repeat(budget[big], 4)
             q = (H.first_child[q[big]][:, None] + np.arange(4)).ravel()
             f = point_to_clipped_triangle(x[pp][:, None, :], n[pp], H.tri[q], H.normal[q])[:, 0]
-            share = (f * (H.B[q].max(1) / H.exposure[q])).reshape(-1, 4)
+            light = f * H.exposed_B(q).max(1)
+            share = light.reshape(-1, 4)
             tot = share.sum(1, keepdims=True)
             share = np.where(tot > 0, share / np.where(tot > 0, tot, 1.0), 0.25).ravel()
             budget = parent_budget * share

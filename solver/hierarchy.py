@@ -111,17 +111,23 @@ class Hierarchy:
 
     MIN_EXPOSURE = 0.01
 
-    def exposed_fraction(self) -> np.ndarray:
-        """(n,) the fraction of each element not inside a closed object (the floor under a
-        box standing on it), estimated by :meth:`probe_exposure`; 1 before any probe."""
-        return 1.0 - np.divide(self.rays_inside, self.rays_cast, out=np.zeros(self.n),
-                               where=self.rays_cast > 0)
+    def exposed_fraction(self, rows=slice(None)) -> np.ndarray:
+        """The fraction of each element (all, or ``rows``) not inside a closed object (the
+        floor under a box standing on it), estimated by :meth:`probe_exposure`; 1 before
+        any probe."""
+        cast, inside = self.rays_cast[rows], self.rays_inside[rows]
+        return 1.0 - np.divide(inside, cast, out=np.zeros(np.shape(cast)), where=cast > 0)
 
     @property
     def exposure(self) -> np.ndarray:
         """(n,) :meth:`exposed_fraction`, at least :data:`MIN_EXPOSURE`: what a source's
         radiosity is divided by (a wholly enclosed element has B = 0 anyway)."""
         return np.maximum(self.exposed_fraction(), self.MIN_EXPOSURE)
+
+    def exposed_B(self, rows: np.ndarray) -> np.ndarray:
+        """(k,3) what the exposed part of each element row radiates: B / exposure."""
+        e = np.maximum(self.exposed_fraction(rows), self.MIN_EXPOSURE)
+        return self.B[rows] / e[:, None]
 
     def probe_exposure(self, rows: np.ndarray, occ, rng: np.random.Generator) -> None:
         """Estimate the exposure of the element rows not probed yet: :data:`PROBE_RAYS`

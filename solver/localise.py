@@ -562,7 +562,7 @@ def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np
         count += 3 * int(split.sum())
         sel = kids[on[kids]]
     e = np.concatenate(done) if done else sel
-    return Hh.tri[e], Hh.B[e] / (np.pi * Hh.exposure[e][:, None])
+    return Hh.tri[e], Hh.exposed_B(e) / np.pi
 
 
 def _supports(scene: SolverScene, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

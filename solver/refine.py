@@ -123,7 +123,7 @@ class Refiner:
         fastest there and sets the contact line's value, and such elements form lines,
         so their count grows only as 2^levels."""
         H = self.H
-        e = H.exposed_fraction()[rows]
+        e = H.exposed_fraction(rows)
         contact = H.probed[rows] & (e > 0.0) & (e < 1.0)
         return H.area[rows] <= self.min_area * np.where(contact, 0.25 ** CONTACT_LEVELS, 1.0)
 
