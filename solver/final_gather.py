@@ -30,6 +30,7 @@ from .visibility import Occluders
 
 BATCH_PAIRS = 1 << 18   # (point, link) pairs per array step
 EMITTER_RAYS = 4        # times the shadow rays, per point and bright emitting source
+DIM_PAIR = 1.0          # pairs bringing less than this x the BF threshold get fewer rays
 INSET = 1e-4            # of the way from an output point to its leaf's centre
 
 
@@ -54,6 +55,11 @@ class FinalGather:
         self.count = np.bincount(links.recv, minlength=H.n)
         self.start = np.r_[0, np.cumsum(self.count)[:-1]]
         self.analytic = np.flatnonzero(lights.kind != AREA)
+
+    def __getstate__(self) -> dict:
+        # the solve's progress callback stays where it was made (a worker process's
+        # solution is evaluated again in the caller's)
+        return dict(self.__dict__, tick=None)
 
     def leaf_of(self, root: np.ndarray, bary: np.ndarray) -> np.ndarray:
         H = self.H
@@ -136,10 +142,16 @@ class FinalGather:
             # away gets the rays of any other source. Reusing a link's own visibility where
             # it was all or nothing was tried: 2.6 s instead of 4.4 s on the DRAFT Cornell
             # box, but the MEDIUM bake's per-vertex error rose from 6.9 % to 9.4 %
+            # The other pairs get rays in proportion to what they bring, down to one, at
+            # most K: a pair's shadow noise is (its light)^2 V (1 - V) / rays, so this keeps
+            # every dim pair's share of the noise under the bright ones' (DRAFT Cornell:
+            # 5.9 -> 3.5 M rays, the same 5.5 % RMS; MEDIUM the same 3.5 %)
             emitter = (H.Be[q].max(1) > 0) & (f * H.B[q].max(1) > self.bright)
-            budget = np.where(emitter, float(K * EMITTER_RAYS), float(K))
+            light = f * H.exposed_B(q).max(1)
+            budget = np.where(emitter, float(K * EMITTER_RAYS),
+                              K * np.minimum(1.0, light / (DIM_PAIR * self.bright)))
             if np.isfinite(descend):
-                pp, q, f, pl, budget = self._descend(x, n, pp, q, f, pl, budget,
+                pp, q, f, pl, budget = self._descend(x, n, pp, q, f, pl, budget, light,
                                                      descend * self.bright)
             rays = _ray_counts(budget)
             vis = np.zeros(len(pp))
@@ -169,10 +181,11 @@ class FinalGather:
             out += self.direct(x, n)
         return out
 
-    def _descend(self, x, n, pp, q, f, pl, budget, threshold):
+    def _descend(self, x, n, pp, q, f, pl, budget, light, threshold):
         """Replace (point, source) pairs that bring the point more than ``threshold`` (a
         multiple of the refinement's BF threshold) by the source's children, level by
-        level down to the leaves: the link was accepted for the receiver's element, but a
+        level down to the leaves (``light`` (m,): what each pair brings, f B / e in its
+        brightest channel): the link was accepted for the receiver's element, but a
         point can be much nearer the source than the element's centre (a box's foot
         beside the floor element it stands on: that element's mean radiosity is not the
         floor's at the foot). A pair's shadow-ray ``budget`` is shared among its children
@@ -181,7 +194,6 @@ class FinalGather:
         visible (or hidden) so are its children."""
         H = self.H
         out = []
-        light = f * H.exposed_B(q).max(1)
         while True:
             big = (H.first_child[q] >= 0) & (light > threshold)
             if not big.any():

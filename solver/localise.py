@@ -80,6 +80,7 @@ import threading
 import time
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 
@@ -93,7 +94,7 @@ from . import lod
 from .lights import intensity, radiance, shape_area, sun_irradiance
 from .scene import CLUSTER, ENVIRONMENT, SUN, Lights, SolverScene
 from .settings import SolverSettings
-from .parallel import as_worker, in_worker
+from .parallel import CAN_FORK, as_worker, forked_map, in_worker
 from .final_gather import FinalGather
 from .hierarchy import Hierarchy
 from .solve import Reference, _bary3, _locate_csr, check_scene, scene_reference, solve
@@ -389,7 +390,6 @@ class _Context:
     progress: object
     threads: int
     cancelled: threading.Event = field(default_factory=threading.Event)
-    solves: int = 0
 
     def check(self):
         if self.cancelled.is_set():
@@ -429,7 +429,7 @@ def _add(a: _Result, b: _Result, rows: int | None = None) -> _Result:
     H = a.H.copy()
     H[:n] += b.H[:n]
     return _Result(H=H,
-                   evaluate=lambda r, bb: a.evaluate(r, bb) + b.evaluate(r, bb),
+                   evaluate=_Sum(a.evaluate, b.evaluate),
                    flux=_sum_flux(a.flux, b.flux), escape=a.escape + b.escape, node=a.node,
                    fixed=a.fixed)
 
@@ -450,32 +450,56 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
     n = scene.n_triangles
     recv = _receiver(scene)
     if not recv.any():
-        return _Result(H=np.zeros((n, 3, 3)), evaluate=lambda r, b: np.zeros((len(r), 3)),
-                       flux=_sum_flux(), escape=np.zeros((6, 3)),
+        return _Result(H=np.zeros((n, 3, 3)), evaluate=_dark, flux=_sum_flux(),
+                       escape=np.zeros((6, 3)),
                        node=dict(name=name, kind="solve", surfaces=0, seconds=0.0),
-                       fixed=lambda keep, lo, hi: (np.zeros((0, 3, 3)), np.zeros((0, 3))))
+                       fixed=_no_fixed)
     sol = solve(scene, ctx.settings, cancel=ctx.cancelled.is_set, reference=ctx.ref,
                 checks=False)
-    ctx.solves += 1
     H = np.zeros((n, 3, 3))
     rows = np.flatnonzero(own if corners is None else corners)
     H[rows] = np.pi * sol.corner_values("IRRADIANCE", rows)
     flux = sol.flux(own) if own.any() else _sum_flux()
     esc = _escape(sol, objects) if objects.any() else np.zeros((6, 3))
     rep = sol.report
-
-    def evaluate(r, b):
-        return np.pi * sol.evaluate(r, b, "IRRADIANCE")
-
     node = dict(name=name, kind="solve", surfaces=int(own.sum()),
                 seconds=time.perf_counter() - t0, phases=rep["phases"],
                 incident_W=np.asarray(flux["incident"]).tolist(),
                 reflected_W=np.asarray(flux["reflected"]).tolist(),
                 counts={k: rep["counts"][k] for k in ("roots", "elements", "links", "rays")},
                 capped=bool(rep["counts"].get("refinement_capped", False)))
-    return _Result(H=H, evaluate=evaluate, flux=flux, escape=esc, node=node,
-                   fixed=lambda keep, lo, hi: _fixed_emitters(sol, keep, lo, hi),
-                   solution=sol)
+    return _Result(H=H, evaluate=_SolutionIrradiance(sol), flux=flux, escape=esc, node=node,
+                   fixed=partial(_fixed_emitters, sol), solution=sol)
+
+
+# A result's ``evaluate`` and ``fixed`` are picklable callables, not closures: a cluster
+# solved in a worker process (:func:`solver.parallel.forked_map`) comes back as its result.
+
+def _dark(rows, bary):
+    return np.zeros((len(rows), 3))
+
+
+def _no_fixed(keep, lo, hi):
+    return np.zeros((0, 3, 3)), np.zeros((0, 3))
+
+
+@dataclass
+class _SolutionIrradiance:
+    """Irradiance (k,3) at points of a plain solve's rows."""
+    sol: object
+
+    def __call__(self, rows, bary):
+        return np.pi * self.sol.evaluate(rows, bary, "IRRADIANCE")
+
+
+@dataclass
+class _Sum:
+    """The sum of two results' irradiance (the same rows solved with other sources)."""
+    a: object
+    b: object
+
+    def __call__(self, rows, bary):
+        return self.a(rows, bary) + self.b(rows, bary)
 
 
 def _escape(sol, objects: np.ndarray) -> np.ndarray:
@@ -602,10 +626,11 @@ def _supports(scene: SolverScene, rows: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def _map(ctx: _Context, fn, jobs: list) -> list:
-    """fn over jobs, on ``ctx.threads`` worker threads from the outermost level (numpy
-    releases the GIL, embreex's ray queries do not: see :mod:`solver.parallel`); nested
-    levels run in their worker. The main thread polls the
-    user's cancel check and reports progress while it waits."""
+    """fn over jobs (independent solves) on ``ctx.threads`` workers from the outermost
+    level: forked processes where the platform forks (embreex's ray queries hold the GIL,
+    so threads would share one core for them: :mod:`solver.parallel`), threads elsewhere;
+    nested levels run in their worker. The main thread polls the user's cancel check and
+    reports progress while it waits."""
     if in_worker() or ctx.threads < 2 or len(jobs) < 2:
         out = []
         for i, j in enumerate(jobs):
@@ -613,13 +638,18 @@ def _map(ctx: _Context, fn, jobs: list) -> list:
             out.append(fn(j))
         return out
 
+    def poll(done):
+        ctx.poll(f"clusters solved: {done} of {len(jobs)}", done / len(jobs))
+
+    if CAN_FORK:
+        return forked_map(fn, jobs, ctx.threads, poll)
     work = as_worker(fn)
     with ThreadPoolExecutor(max_workers=ctx.threads) as pool:
         futs = [pool.submit(work, j) for j in jobs]
         try:
             while True:
                 done = sum(f.done() for f in futs)
-                ctx.poll(f"clusters solved: {done} of {len(futs)}", done / len(futs))
+                poll(done)
                 if done == len(futs):
                     break
                 wait(futs, timeout=0.1, return_when=FIRST_EXCEPTION)
@@ -804,9 +834,9 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                        list(enumerate(djobs)))
             results = [_add(a, b) for a, b in zip(results, new)]
             rounds[-1]["clusters_W"] = float(sum(r.flux["incident"].max() for r in new))
+            rounds[-1]["clusters"] = [r.node for r in new]
 
     # 4. reintegrate: every corner from the part that owns it
-    env_eval = env_total.evaluate
     where = np.full(n, -1, np.int64)        # the piece a whole environment triangle is
     where[src[whole]] = np.flatnonzero(whole)
     R = find_regions(scene.triangles[er], group[er])
@@ -819,27 +849,10 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     for k in range(c):
         piece_local[piece_of[k]] = len(members[k]) + np.arange(len(piece_of[k]))
 
-    def evaluate(rows, bary):
-        rows = np.asarray(rows, np.int64)
-        out = np.zeros((len(rows), 3))
-        lab = label[rows]
-        for k in np.unique(lab[lab >= 0]):
-            m = np.flatnonzero(lab == k)
-            out[m] = results[k].evaluate(local[rows[m]], bary[m])
-        m = np.flatnonzero((lab < 0) & (where[rows] >= 0))
-        if len(m):
-            out[m] = env_eval(where[rows[m]], bary[m])
-        m = np.flatnonzero((lab < 0) & (where[rows] < 0) & (region_of[rows] >= 0))
-        if len(m):
-            x = np.einsum("kc,kcx->kx", bary[m], scene.triangles[rows[m]])
-            p, pb = _locate_points(x, region_of[rows[m]], pc)
-            pl = pc.label[p]
-            e = pl < 0
-            out[m[e]] = env_eval(p[e], pb[e])
-            for k in np.unique(pl[~e]):
-                mk = pl == k
-                out[m[mk]] = results[k].evaluate(piece_local[p[mk]], pb[mk])
-        return out
+    evaluate = _LevelIrradiance(label=label, local=local, where=where, region_of=region_of,
+                                piece_local=piece_local, tri=scene.triangles, pieces=pc,
+                                clusters=[r.evaluate for r in results],
+                                environment=env_total.evaluate)
 
     H = np.zeros((n, 3, 3))
     H[src[whole]] = env_total.H[:n_p][whole]
@@ -869,6 +882,46 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                    escape=res_env.escape + sum(r.escape for r in results), node=node)
 
 
+@dataclass
+class _LevelIrradiance:
+    """Irradiance (k,3) at points (rows (k,), barycentrics (k,3)) of a localised level's
+    scene, each from the part that owns it: a member from its cluster's result, a whole
+    environment triangle from the environment's, a cut one from the piece that holds the
+    point (in the environment's result or, under a footprint, its cluster's)."""
+    label: np.ndarray        # (n,) cluster of every row (-1: environment)
+    local: np.ndarray        # (n,) a member's row in its cluster's sub-scene
+    where: np.ndarray        # (n,) the piece a whole environment triangle is (-1: cut)
+    region_of: np.ndarray    # (n,) a receiving environment row's planar region
+    piece_local: np.ndarray  # (pieces,) a piece's row in its cluster's sub-scene
+    tri: np.ndarray          # (n,3,3) the level's triangles
+    pieces: object           # solver.detach.Pieces
+    clusters: list           # per cluster: its result's evaluate
+    environment: object      # the environment's (with every coupling round)
+
+    def __call__(self, rows, bary):
+        rows = np.asarray(rows, np.int64)
+        out = np.zeros((len(rows), 3))
+        label, where, region_of, pc = self.label, self.where, self.region_of, self.pieces
+        lab = label[rows]
+        for k in np.unique(lab[lab >= 0]):
+            m = np.flatnonzero(lab == k)
+            out[m] = self.clusters[k](self.local[rows[m]], bary[m])
+        m = np.flatnonzero((lab < 0) & (where[rows] >= 0))
+        if len(m):
+            out[m] = self.environment(where[rows[m]], bary[m])
+        m = np.flatnonzero((lab < 0) & (where[rows] < 0) & (region_of[rows] >= 0))
+        if len(m):
+            x = np.einsum("kc,kcx->kx", bary[m], self.tri[rows[m]])
+            p, pb = _locate_points(x, region_of[rows[m]], pc)
+            pl = pc.label[p]
+            e = pl < 0
+            out[m[e]] = self.environment(p[e], pb[e])
+            for k in np.unique(pl[~e]):
+                mk = pl == k
+                out[m[mk]] = self.clusters[k](self.piece_local[p[mk]], pb[mk])
+        return out
+
+
 def _on_full_mesh(r: _Result, si, occluder: np.ndarray, ctx: _Context) -> _Result:
     """A cluster solved on its LOD stand-in ``si`` as a result on its full-resolution
     members (``occluder`` (n,) bool: which of them block light). A point of a member is
@@ -892,17 +945,32 @@ def _on_full_mesh(r: _Result, si, occluder: np.ndarray, ctx: _Context) -> _Resul
 
     Rows past the members (its footprint pieces) follow the stand-in in the sub-scene,
     unchanged. ``H`` is the result at every member corner."""
-    n, s = len(si.full_tri), si.n_simplified
-    corner_H = r.H[:s]  # (s,3,3) the sub-solve's gather at the simplified faces' corners
-    interpolate = si.interpolated
+    n = len(si.full_tri)
     full = None
-    if not interpolate and r.solution is not None:
+    if not si.interpolated and r.solution is not None:
         sub = r.solution.scene
         nf = si.n_faces            # the stand-in's rows come first in the sub-scene
         rest = np.flatnonzero(sub.occluder[nf:] & ~r.solution.degenerate[nf:]) + nf
         full = Occluders(np.concatenate([si.full_tri[occluder], sub.triangles[rest]]))
 
-    def evaluate(rows, bary, projected=None):
+    ev = _FullMeshIrradiance(result=r, standin=si, full=full, settings=ctx.settings)
+    H = ev(np.repeat(np.arange(n), 3), np.tile(np.eye(3), (n, 1)),
+           si.corner_projection).reshape(n, 3, 3)
+    return _Result(H=H, evaluate=ev, flux=r.flux, escape=r.escape, node=r.node, fixed=r.fixed)
+
+
+@dataclass
+class _FullMeshIrradiance:
+    """Irradiance (k,3) at points of a LOD cluster's full-resolution members (rows past
+    them: its footprint pieces), as :func:`_on_full_mesh` describes."""
+    result: _Result          # the solve on the stand-in
+    standin: object          # solver.lod.StandIn
+    full: Occluders | None   # the sub-scene's occluders with the full-resolution members
+    settings: SolverSettings
+
+    def __call__(self, rows, bary, projected=None):
+        si, r = self.standin, self.result
+        n, s = len(si.full_tri), si.n_simplified
         rows = np.asarray(rows, np.int64)
         bary = np.asarray(bary, float)
         m = rows < n
@@ -912,28 +980,24 @@ def _on_full_mesh(r: _Result, si, occluder: np.ndarray, ctx: _Context) -> _Resul
         else:  # every member corner, projected once per stand-in
             sr, sb = projected
         out = np.zeros((len(rows), 3))
-        simp = m & (sr < s) & interpolate
+        simp = m & (sr < s) & si.interpolated
         proj = np.zeros(len(rows), bool)
-        if full is not None:
+        if self.full is not None:
             proj[m] = si.kept_row[rows[m]] < 0
-        if simp.any():
-            out[simp] = np.einsum("kc,kcx->kx", sb[simp], corner_H[sr[simp]])
+        if simp.any():  # the sub-solve's gather at the simplified faces' corners
+            out[simp] = np.einsum("kc,kcx->kx", sb[simp], r.H[:s][sr[simp]])
         if proj.any():
             out[proj] = _full_resolution_gather(
-                r, full, si.full_tri[rows[proj]], bary[proj], sr[proj], sb[proj], ctx)
+                r, self.full, si.full_tri[rows[proj]], bary[proj], sr[proj], sb[proj],
+                self.settings)
         rest_ = ~simp & ~proj
         if rest_.any():
             out[rest_] = r.evaluate(sr[rest_], sb[rest_])
         return out
 
-    H = evaluate(np.repeat(np.arange(n), 3), np.tile(np.eye(3), (n, 1)),
-                 si.corner_projection).reshape(n, 3, 3)
-    return _Result(H=H, evaluate=lambda rows, bary: evaluate(rows, bary), flux=r.flux,
-                   escape=r.escape, node=r.node, fixed=r.fixed)
-
 
 def _full_resolution_gather(r: _Result, occ: Occluders, tri: np.ndarray, bary: np.ndarray,
-                            s_row: np.ndarray, s_bary: np.ndarray, ctx: _Context
+                            s_row: np.ndarray, s_bary: np.ndarray, st: SolverSettings
                             ) -> np.ndarray:
     """Irradiance (k,3) at points of full-resolution triangles ``tri`` (k,3,3),
     barycentric ``bary`` (k,3), each gathered with its triangle's normal through the link
@@ -961,7 +1025,6 @@ def _full_resolution_gather(r: _Result, occ: Occluders, tri: np.ndarray, bary: n
         v = extra[f] if f in extra else getattr(H, f)[leaf]
         setattr(H2, f, np.concatenate([getattr(H, f), v]))
     H2.n = H.n + k
-    st = ctx.settings
     rays0 = occ.rays
     g = FinalGather(H2, sol.links, sol.scene.lights, occ, st.shadow_rays, st.light_samples,
                     st.seed, threads=max(1, int(st.threads)), bright=sol.gather.bright)
@@ -1075,9 +1138,12 @@ def solve_localised(scene: SolverScene, settings: SolverSettings | None = None,
     phases: dict = {}
     counts = dict(roots=0, elements=0, links=0, rays=0)
     capped = []
+    solves = 0
 
     def walk(node, depth=0):
+        nonlocal solves
         node["depth"] = depth
+        solves += "counts" in node and node.get("kind") == "solve"
         if node.get("capped"):
             capped.append(node["name"])
         for k, v in node.get("phases", {}).items():
@@ -1087,7 +1153,8 @@ def solve_localised(scene: SolverScene, settings: SolverSettings | None = None,
         phases["cluster"] = phases.get("cluster", 0.0) + node.get("split_seconds", 0.0)
         phases["localise"] = phases.get("localise", 0.0) + node.get("detach_seconds", 0.0)
         kids = [node.get("environment")] + node.get("clusters", [])
-        kids += [r.get("environment") for r in node.get("coupling", [])]
+        for r in node.get("coupling", []):
+            kids += [r.get("environment")] + r.get("clusters", [])
         for child in kids:
             if child:
                 walk(child, depth + 1)
@@ -1102,7 +1169,7 @@ def solve_localised(scene: SolverScene, settings: SolverSettings | None = None,
             count(ch)
 
     count(res.node)
-    counts.update(input_triangles=scene.n_triangles, clusters=n_clusters, solves=ctx.solves,
+    counts.update(input_triangles=scene.n_triangles, clusters=n_clusters, solves=solves,
                   refinement_capped=bool(capped))
     if settings.use_lod:
         lods = []

@@ -47,7 +47,8 @@ is thereby a patch border, and ``fast_simplification.simplify(..., preserve_bord
 so outlines, creases and the cluster's bounding box are unchanged; only patch interiors
 are decimated. One simplifier call per cluster over all its patches lets the quadric error
 order the collapses across them. (fast_simplification keeps its mesh in module state, so
-calls are serialised by a lock: cluster solves run on worker threads.)
+calls are serialised by a lock; stand-ins are made in the calling thread, before the
+cluster solves start.)
 
 Layout of a :class:`StandIn` for a cluster of ``n`` input rows (``rows``, into the scene
 the cluster belongs to; "local row" ``i`` means ``rows[i]``):

@@ -1,11 +1,13 @@
-"""Worker threads for the solver's batch loops.
+"""Workers for the solver's loops: threads for batch loops, processes for whole solves.
 
 numpy's large array operations release the GIL; embreex's ray queries do not (measured:
 a million occlusion rays take as long on two threads as on one). So two threads overlap
 only a batch's array work with another's rays: the DRAFT Cornell solve and gather take
-6.2 s instead of 7.3 s on a quiet 2-core machine. One rule keeps the machine from being
-over-subscribed: a thread that is already a worker (a localised
-cluster solve, :func:`solver.localise._map`) runs its own batch loops in line.
+6.2 s instead of 7.3 s on a quiet 2-core machine. Independent solves (a localised scene's
+clusters) therefore run in forked worker processes (:func:`forked_map`) where the platform
+can fork (Linux, macOS), on threads elsewhere. One rule keeps the machine from being
+over-subscribed: a thread or process that is already a worker (a localised cluster
+solve, :func:`solver.localise._map`) runs its own loops in line.
 
 Results never depend on the thread count: each batch gets its own random generator,
 seeded from the caller's seed and the batch's index (:func:`batch_rng`), and results come
@@ -13,13 +15,19 @@ back in batch order.
 """
 from __future__ import annotations
 
+import multiprocessing
 import threading
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
+from multiprocessing.connection import wait as wait_ready
 
 import numpy as np
 
+from .errors import SolverError
+
 _worker = threading.local()
+CAN_FORK = "fork" in multiprocessing.get_all_start_methods()
+_forked_jobs = None   # (fn, jobs) of the forked_map starting its workers: they inherit it
 
 
 def in_worker() -> bool:
@@ -67,3 +75,92 @@ def ordered_map(fn, items, threads: int, poll=None):
                 yield queue.popleft().result()
         while queue:
             yield queue.popleft().result()
+
+
+def _serve(conn) -> None:
+    """A forked worker: run the jobs whose indices arrive on ``conn``, send back
+    ``(index, ok, result or exception)``, until it receives None."""
+    _worker.active = True
+    fn, jobs = _forked_jobs
+    while True:
+        i = conn.recv()
+        if i is None:
+            return
+        try:
+            out = (i, True, fn(jobs[i]))
+        except BaseException as exc:  # the caller re-raises it
+            out = (i, False, exc)
+        try:
+            conn.send(out)
+        except Exception as exc:     # a result or an exception that does not pickle
+            conn.send((i, False, SolverError(f"a worker's result could not be sent back: "
+                                             f"{type(exc).__name__}: {exc}")))
+
+
+def forked_map(fn, jobs: list, workers: int, poll=None) -> list:
+    """``[fn(job) for job in jobs]``, computed in up to ``workers`` forked processes, each
+    taking the next job when it is free; results (pickled back) in job order. The
+    processes inherit ``fn`` and ``jobs`` by the fork, so neither need pickle, only the
+    results. ``poll(done)`` runs on the calling thread about every 0.1 s (progress, the
+    cancel check); an exception it raises -- or one a job raises, re-raised here -- stops
+    the workers at once. A worker that dies (killed for memory) is a SolverError, not a
+    hang."""
+    global _forked_jobs
+    mp = multiprocessing.get_context("fork")
+    n = len(jobs)
+    procs, conns = [], []
+    _forked_jobs = (fn, jobs)
+    try:
+        for _ in range(min(workers, n)):
+            ours, theirs = mp.Pipe()
+            p = mp.Process(target=_serve, args=(theirs,), daemon=True,
+                           name="radiosity-worker")
+            p.start()
+            theirs.close()
+            procs.append(p)
+            conns.append(ours)
+    finally:
+        _forked_jobs = None
+    results = [None] * n
+    pending = iter(range(n))
+    busy = {}                       # conn -> (process, job index)
+
+    def give(conn, proc):
+        i = next(pending, None)
+        conn.send(i)
+        if i is not None:
+            busy[conn] = (proc, i)
+
+    done = 0
+    try:
+        for conn, proc in zip(conns, procs):
+            give(conn, proc)
+        while done < n:
+            if poll is not None:
+                poll(done)
+            ready = wait_ready(list(busy) + [p.sentinel for p, _ in busy.values()], 0.1)
+            for conn in [c for c in ready if c in busy]:
+                proc, _ = busy.pop(conn)
+                try:
+                    i, ok, value = conn.recv()
+                except EOFError:
+                    raise SolverError("a worker process ended without its result (killed "
+                                      "for lack of memory?)") from None
+                if not ok:
+                    raise value
+                results[i] = value
+                done += 1
+                give(conn, proc)
+            for conn, (proc, i) in list(busy.items()):
+                if not proc.is_alive() and not conn.poll():
+                    raise SolverError(f"a worker process died solving part {i + 1} of {n} "
+                                      f"(exit code {proc.exitcode}; killed for lack of "
+                                      "memory?)")
+    finally:
+        for p in procs:
+            if busy or done < n:
+                p.terminate()
+            p.join()
+        for c in conns:
+            c.close()
+    return results

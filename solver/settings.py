@@ -24,9 +24,11 @@ Thresholds are relative so that they mean the same at every scene scale:
   and the report says ``refinement_capped``. The default is :data:`MEMORY_FRACTION` of the
   memory that was available when the extension loaded (at least :data:`MIN_BUDGET_MB`),
   fixed for the session so that a bake does not depend on what else runs meanwhile.
-- ``threads``: worker threads for the localised solve's independent cluster solves. The
-  result does not depend on it (bit for bit): every cluster solve has its own seeded random
-  generator and the results are combined in cluster order.
+- ``threads``: workers for the localised solve's independent cluster solves -- forked
+  processes where the platform forks (Linux, macOS), threads elsewhere -- and threads for
+  a single solve's batch loops (:mod:`solver.parallel`). The result does not depend on it
+  (bit for bit): every cluster solve has its own seeded random generator and the results
+  are combined in cluster order.
 - ``leaf_gather``: after the hierarchical solve, solve once more with every leaf gathering
   at its centre through all the links of its ancestor path, re-evaluated there
   (:func:`solve._leaf_gather`): the leaves' form factors then sum to what they see (a closed

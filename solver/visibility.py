@@ -7,7 +7,8 @@ ray does not hit the surface it leaves or the one it reaches.
 
 Queries may come from several threads at once (:mod:`solver.parallel`): the scene is
 committed (built) by a first query in the constructor, and the ray count is kept under a
-lock.
+lock. An ``Occluders`` pickles as its float32 triangles and is built again when unpickled
+(a cluster solved in a worker process comes back with its solution).
 """
 from __future__ import annotations
 
@@ -24,24 +25,34 @@ class Occluders:
     """The triangles that block light (both sides), ready for segment queries."""
 
     def __init__(self, tri: np.ndarray):
-        from embreex import rtcore_scene
-        from embreex.mesh_construction import TriangleMesh
-
         pts = tri.reshape(-1, 3) if len(tri) else np.zeros((1, 3))
         lo, hi = pts.min(0), pts.max(0)
         self.centre = 0.5 * (lo + hi)
         self.scale = 1.0 / max(float((hi - lo).max()), 1e-300)
         self.count = len(tri)
         self.rays = 0
+        self._verts = ((tri - self.centre) * self.scale).astype(np.float32) if len(tri) else None
+        self._build()
+
+    def _build(self) -> None:
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
         self._lock = threading.Lock()
         self._scene = None
-        if len(tri):
+        if self._verts is not None:
             self._scene = rtcore_scene.EmbreeScene()
-            v = ((tri - self.centre) * self.scale).astype(np.float32)
-            self._mesh = TriangleMesh(self._scene, v)
+            self._mesh = TriangleMesh(self._scene, self._verts)
             # the first query builds the BVH: do it here, not in two threads at once
             self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32),
                             query="OCCLUDED")
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in ("_lock", "_scene", "_mesh")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._build()
 
     def _count(self, n: int) -> None:
         with self._lock:

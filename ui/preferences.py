@@ -1,4 +1,4 @@
-"""Add-on preferences (Edit > Preferences > Add-ons > Radiosity Baker): worker threads and
+"""Add-on preferences (Edit > Preferences > Add-ons > Radiosity Baker): workers and
 the default quality of scenes whose quality was never chosen."""
 import bpy
 from bpy.props import EnumProperty, IntProperty
@@ -12,9 +12,10 @@ class RadiosityPreferences(bpy.types.AddonPreferences):
     bl_idname = ROOT
 
     threads: IntProperty(
-        name="Worker Threads",
-        description="Threads the solver uses for independent clusters (0 = the solver's "
-                    f"default, {SolverSettings().threads})",
+        name="Workers",
+        description="Worker processes the solver runs independent clusters in (threads "
+                    "where the system cannot fork processes; 0 = the solver's default, "
+                    f"{SolverSettings().threads})",
         default=0, min=0, max=256)
     default_quality: EnumProperty(
         name="Default Quality",

@@ -4,7 +4,7 @@
   every solve either raises the domain error (:class:`SolverError`) or gives finite,
   non-negative values whose absorbed and reflected power stay within the emitted power.
 - A scene that needs more memory than the budget finishes under it and says so.
-- The localised solve gives the same arrays on one and on two worker threads.
+- The localised solve gives the same arrays on one and on two workers.
 """
 from __future__ import annotations
 
@@ -108,13 +108,20 @@ def test_default_memory_budget_is_a_fraction_of_free_memory():
         SolverSettings(memory_budget_mb=0).validate()
 
 
-def test_one_and_two_threads_give_identical_arrays():
+def test_one_and_two_workers_give_identical_arrays():
+    """With two workers the clusters are solved in forked processes (where the platform
+    forks) and come back as their solutions: the corners and the values at arbitrary
+    points afterwards (a lightmap's texels) are the in-line solve's, bit for bit."""
     scene, _ = to_solver_scene(chairs_scene(2, seed=2))
+    rng = np.random.default_rng(5)
+    tri = rng.integers(0, scene.n_triangles, 300)
+    bary = rng.dirichlet(np.ones(3), 300)
     out = {}
     for threads in (1, 2):
         st_ = SolverSettings.preset("DRAFT", method="LOCALISED", threads=threads)
         sol = solve_localised(scene, st_)
-        out[threads] = (sol.corner_values("RADIANCE"), sol.corner_values("IRRADIANCE"))
-    assert out[1][0].max() > 0
+        out[threads] = (sol.corner_values("RADIANCE"), sol.corner_values("IRRADIANCE"),
+                        sol.evaluate(tri, bary))
+    assert out[1][0].max() > 0 and out[1][2].max() > 0
     for a, b in zip(out[1], out[2]):
         assert np.array_equal(a, b)
