@@ -15,8 +15,11 @@ and the heavy-object case the thesis names as its weakness.
    1 %.
 2. Heavy objects (:func:`scenes.heavy.heavy_scene`, three displaced tori on a floor) at the
    given triangle counts, LOD on (and off with ``--heavy-off`` up to a size): seconds, peak
-   resident memory of the process that ran the case (each case in its own subprocess,
-   ``ru_maxrss``), faces before/after. Target: 1M triangles in <= 120 s within 8 GB.
+   memory of the case (each case in its own subprocess) -- the larger of its process's
+   ``ru_maxrss`` and the peak, sampled every 0.25 s, of the proportional set size (PSS)
+   summed over it and its worker processes (the clusters are solved in forked workers,
+   which share the parent's pages until they write them) -- and faces before/after.
+   Target: 1M triangles in <= 120 s within 8 GB.
 
     python benchmarks/lod.py --preset DRAFT --offices 1 4 16 --heavy 100000 300000 1000000
     python benchmarks/lod.py --offices 1 --heavy 100000 --heavy-off 100000   # a quick look
@@ -31,9 +34,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -50,6 +55,55 @@ from scenes.office import office_scene  # noqa: E402
 from solver import SolverSettings, solve_localised  # noqa: E402
 
 CONTACT = 0.01  # m: corners this close to another object's surface are contact points
+
+
+def _pss_kb(pid: int) -> int:
+    try:
+        with open(f"/proc/{pid}/smaps_rollup", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat", encoding="ascii") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
+class TreeMemory:
+    """Peak PSS (GB) of this process and its children, sampled on a thread (Linux)."""
+
+    def __init__(self, interval: float = 0.25):
+        self.peak_kb, self._stop = 0, threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(interval,), daemon=True)
+
+    def _run(self, interval):
+        me = os.getpid()
+        while not self._stop.wait(interval):
+            self.peak_kb = max(self.peak_kb, sum(_pss_kb(p) for p in [me] + _children(me)))
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+    @property
+    def peak_gb(self) -> float:
+        return self.peak_kb / 2 ** 20
 
 
 def run(scene, settings):
@@ -105,7 +159,8 @@ def heavy_case(n: int, use_lod: bool, preset: str, profile: bool) -> dict:
         from pyinstrument import Profiler
         prof = Profiler()
         prof.start()
-    sol, values, sec = run(scene, st)
+    with TreeMemory() as mem:
+        sol, values, sec = run(scene, st)
     if prof is not None:
         prof.stop()
         print(prof.output_text(unicode=False, color=False, show_all=False), file=sys.stderr)
@@ -115,7 +170,8 @@ def heavy_case(n: int, use_lod: bool, preset: str, profile: bool) -> dict:
                 faces_before=c.get("lod_faces_before"), faces_after=c.get("lod_faces_after"),
                 elements=c["elements"], links=c["links"], finite=bool(np.isfinite(values).all()),
                 reflected=float(sol.flux()["reflected"].max()),
-                maxrss_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20)
+                maxrss_gb=max(mem.peak_gb,
+                              resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20))
 
 
 def heavy(args):

@@ -173,3 +173,33 @@ def test_footprint_in_another_plane_does_not_cut_the_floor(where):
         assert abs(area[P.label == 3].sum() - expect) <= 1e-9 * expect
         hit = P.source >= (len(FLOOR) + len(wall) if where == "table" else len(FLOOR))
         assert (P.label[~hit] == -1).all()
+
+
+def test_refinement_stops_when_a_pass_changes_nothing(monkeypatch):
+    """On the 4-office floor a footprint edge crosses another at a shallow angle: from pass
+    17 the CDT merged away every point a pass inserted, and the old loop ran on to
+    MAX_PASSES (201 CDTs, 20x the time) for the same pieces. It now stops there; the
+    pieces still cover the floor exactly."""
+    import solver.detach as det
+    from scenes.description import to_solver_scene
+    from scenes.office import office_scene
+    from solver import SolverSettings
+    from solver import localise as loc
+    from solver.cluster import environment_mask
+    from solver.solve import scene_reference
+
+    scene, _ = to_solver_scene(office_scene(4, seed=4))
+    env = environment_mask(scene.triangles, scene.object_id, scene.role)
+    ref = scene_reference(scene)
+    sp = loc.split(scene, env, SolverSettings.preset("DRAFT", method="LOCALISED"),
+                   ref.b_ref * ref.area, None)
+    er = np.flatnonzero(env & loc._receiver(scene))
+    runs = []
+    real = det._run_cdt
+    monkeypatch.setattr(det, "_run_cdt", lambda *a: runs.append(1) or real(*a))
+    pc = detach(scene.triangles[er], loc._groups(scene)[er],
+                [(poly, k) for k in range(sp.n_clusters) for _, poly in sp.footprints[k]])
+    assert sp.n_clusters >= 4 and (pc.label >= 0).any()
+    assert len(runs) < det.MAX_PASSES // 2
+    area = normals_areas(scene.triangles[er])[1].sum()
+    assert normals_areas(pc.tri)[1].sum() == pytest.approx(area, rel=1e-9)
