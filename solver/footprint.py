@@ -4,8 +4,9 @@ Boundary").
 The footprint of a cluster on a planar receiver is a convex polygon that contains every
 receiver point the cluster's axis-aligned bounding box could shadow from any point of any
 light (the maximal penumbra boundary of the box, projected from every light vertex), clipped
-to the receiver's convex hull. Conservative, and tight: for a box under a small light it is
-little more than the box's shadow.
+to the receiver's convex hull (grown a hair, :data:`CLIP_MARGIN`, so that the footprint's
+edges cross the receiver's rim instead of lying on it). Conservative, and tight: for a box
+under a small light it is little more than the box's shadow.
 
 Geometry, in homogeneous coordinates so point lights and suns (vertices at infinity) share
 one code path. With H(X) = n.x - (n.o) w the height of X = (x, w) above the receiver plane,
@@ -33,7 +34,7 @@ direction_owner (d,) i8  the same for directions
 box_min/max   (3,) f8    the cluster's bounding box
 origin/normal (3,) f8    a point of the receiver plane and its unit front normal
 outline       (k,3) f8   points of the receiver (boundary or triangle corners); their
-                         convex hull clips the footprint
+                         convex hull, grown by CLIP_MARGIN, clips the footprint
 polygon       (h,3) f8   the footprint, convex, counter-clockwise seen from the front
 """
 from __future__ import annotations
@@ -50,6 +51,10 @@ FAR_REACH = 1e3           # of the receiver radius: finite projections beyond ar
 MAX_SPAN = np.pi - 1e-3   # a recession cone wider than this (radians) covers the receiver
 TRUNCATION_MARGIN = 1.01  # the truncated cone reaches a little beyond the receiver
 MIN_AREA = 1e-14          # of the receiver radius squared: smaller footprints are empty
+CLIP_MARGIN = 1e-3        # the receiver's hull is grown by this (scaled about its centre)
+                          # before it clips: a footprint edge lying on the receiver's rim
+                          # made the CDT's refinement fill a desk top's rounded corner with
+                          # slivers (3,126 pieces instead of 57 for an office plant's shadow)
 
 
 def light_vertices(lights: Lights | None, emitter_triangles: np.ndarray | None = None
@@ -247,6 +252,7 @@ def footprint_on_plane(box_min, box_max, points, directions, origin, normal,
         if len(clip) < 3:
             return None
         centre = clip.mean(0)
+        clip = centre + (1.0 + CLIP_MARGIN) * (clip - centre)
         radius = float(np.linalg.norm(clip - centre, axis=1).max())
         reach = FAR_REACH * radius
     else:

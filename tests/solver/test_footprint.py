@@ -1,16 +1,18 @@
 """Extremal shadow footprints (solver.footprint): conservative against real Embree shadow
-rays, convex, clipped to the receiver, tight, and absent where no shadow can fall."""
+rays, convex, clipped to the receiver (its hull grown by CLIP_MARGIN), tight, and absent
+where no shadow can fall."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from solver.footprint import (clip_convex, convex_hull_2d, footprint_on_plane, footprints,
-                              light_vertices, polygon_area)
+from solver.footprint import (CLIP_MARGIN, clip_convex, convex_hull_2d, footprint_on_plane,
+                              footprints, light_vertices, polygon_area)
 from solver.scene import Lights
 from solver.visibility import Occluders
 
 HALF = 2.0                                   # the floor is [-HALF, HALF]^2 at z = 0
+RIM = HALF * (1 + CLIP_MARGIN)               # ... and footprints are clipped this far out
 FLOOR = np.array([[-HALF, -HALF, 0], [HALF, -HALF, 0], [HALF, HALF, 0], [-HALF, HALF, 0.0]])
 UP = np.array([0, 0, 1.0])
 INSIDE_TOL = 1e-4                            # m: grid points on the boundary, float32 rays
@@ -59,7 +61,7 @@ def assert_valid(poly):
     """Strictly convex, counter-clockwise seen from above, on and within the floor."""
     assert poly is not None and len(poly) >= 3
     np.testing.assert_allclose(poly[:, 2], 0.0, atol=1e-12)
-    assert np.abs(poly[:, :2]).max() <= HALF + 1e-9
+    assert np.abs(poly[:, :2]).max() <= RIM + 1e-9
     e = np.roll(poly, -1, 0) - poly
     cross = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
     assert (cross > 0).all()
@@ -153,7 +155,7 @@ def test_light_low_beside_the_box_reaches_the_floor_edge():
     for z in (0.3, 0.5):
         L = Lights.from_list([dict(kind="POINT", position=(1.2, 0.1, z))])
         poly = check_conservative(lo, hi, L, [[1.2, 0.1, z]])
-        assert poly[:, 0].min() == pytest.approx(-HALF, abs=1e-9)  # unbounded, clipped
+        assert poly[:, 0].min() == pytest.approx(-RIM, abs=1e-9)  # unbounded, clipped
 
 
 def test_vertical_area_light_straddling_the_box_top():
@@ -166,7 +168,7 @@ def test_vertical_area_light_straddling_the_box_top():
     targets = c + np.concatenate([[[0, -0.3, -0.3], [0, 0.3, -0.3], [0, 0.3, 0.3],
                                    [0, -0.3, 0.3]], np.c_[np.zeros(30), s]])
     poly = check_conservative(lo, hi, L, targets)
-    assert poly[:, 0].min() == pytest.approx(-HALF, abs=1e-9)
+    assert poly[:, 0].min() == pytest.approx(-RIM, abs=1e-9)
     assert poly[:, 0].max() < 0.3 + 1e-9             # nothing on the light's side of the box
 
 
@@ -203,7 +205,7 @@ def test_a_light_wholly_behind_the_receiver_is_ignored_by_owner():
     np.testing.assert_allclose(with_owner, alone, atol=1e-12)
     # as one light of unknown extent it would reach under the floor: the whole floor
     merged = footprint_on_plane(*STANDING, p, d, (0, 0, 0), UP, FLOOR)
-    assert polygon_area(merged[:, :2]) == pytest.approx((2 * HALF) ** 2)
+    assert polygon_area(merged[:, :2]) == pytest.approx((2 * RIM) ** 2)
 
 
 def test_tight_under_a_small_light():
