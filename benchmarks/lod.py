@@ -26,9 +26,10 @@ and the heavy-object case the thesis names as its weakness.
     python benchmarks/lod.py --offices 2 --noise --heavy                     # RMS vs noise
     python benchmarks/lod.py --offices --heavy 100000 --profile              # pyinstrument
 
-Recursion depth defaults to 0: at depth 1 the nested detachment of the office groups'
-desks is at present far slower than depth 0 (a single office group takes minutes), so
-the thesis's "LOD + recursive localisation" column is ``--depth 1`` on small sizes only.
+Recursion depth defaults to 1, the thesis's "LOD + recursive localisation" against
+recursive localisation alone (``--depth 0``: without the recursion). Depth 1 costs about
+what depth 0 does since footprints stopped being clipped onto their receiver's rim
+(office x16 DRAFT: 136.8 s at depth 1, 136.5 s at depth 0).
 """
 from __future__ import annotations
 
@@ -200,7 +201,7 @@ def heavy(args):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--preset", default="DRAFT")
-    ap.add_argument("--depth", type=int, default=0)
+    ap.add_argument("--depth", type=int, default=1)
     ap.add_argument("--offices", type=int, nargs="*", default=[1, 4, 16])
     ap.add_argument("--heavy", type=int, nargs="*", default=[100000, 300000, 1000000])
     ap.add_argument("--noise", action="store_true",
