@@ -321,15 +321,7 @@ def _cut_region(origin, nrm, area, edges_v, vpos, polys, labels, cdt):
 
     min_split = MIN_FEATURE_REL * scale
     bad_angle = np.radians(MIN_ANGLE_DEG) - _ANGLE_SLACK
-    last = []
-
-    def stalled(p, s):
-        """The CDT merged away every point the last pass inserted: the next passes would
-        insert the same points again (measured: 132 of 201 passes, 13 s, on the 16-office
-        floor), so the refinement is as good as it gets."""
-        same = bool(last) and np.array_equal(p, last[0]) and np.array_equal(s, last[1])
-        last[:] = [p, s]
-        return same
+    last = None   # the previous pass's CDT output (points, segments)
     for _ in range(MAX_PASSES):
         pp, ff, ss, so, src = _run_cdt(cdt, pts, segs, scale)
         exact = np.where(src >= 0, exact[np.maximum(src, 0)], -1)
@@ -347,8 +339,12 @@ def _cut_region(origin, nrm, area, edges_v, vpos, polys, labels, cdt):
             pt_apex[segs[on, end]] = seg_apex[on]
         shell = np.linalg.norm(pts - pts[np.maximum(pt_apex, 0)], axis=1)
         tri = ff[_in_loops(pts[ff].mean(1), ba, bb)]
-        if stalled(pts, segs):
+        # the CDT merged away every point the last pass inserted: the next passes would
+        # insert the same points again (measured: 132 of 201 passes, 13 s, on the
+        # 16-office floor), so the refinement is as good as it gets
+        if last is not None and np.array_equal(pts, last[0]) and np.array_equal(segs, last[1]):
             break
+        last = (pts, segs)
         t2 = pts[tri]
         seg_rows = np.argsort(_edge_keys(segs, n), kind="stable")
         seg_key = _edge_keys(segs, n)[seg_rows]                    # sorted; row seg_rows[i]
