@@ -28,7 +28,7 @@ from .refine import Links, sample_visibility
 from .scene import AREA, Lights
 from .visibility import Occluders
 
-BATCH_PAIRS = 1 << 18   # (point, link) pairs per array step
+BATCH_PAIRS = 1 << 16   # (point, link) pairs per array step
 EMITTER_RAYS = 4        # times the shadow rays, per point and bright emitting source
 DIM_PAIR = 1.0          # pairs bringing less than this x the BF threshold get fewer rays
 INSET = 1e-4            # of the way from an output point to its leaf's centre
@@ -175,7 +175,8 @@ class FinalGather:
             if self.tick is not None:  # progress, and the caller's cancel check
                 self.tick("evaluate", i * BATCH_PAIRS / max(total, 1), "final gather")
 
-        for pp, q, fv in ordered_map(batch, range(0, total, BATCH_PAIRS), self.threads, poll):
+        for pp, q, fv in ordered_map(batch, range(0, total, BATCH_PAIRS), self.threads, poll,
+                                     self.occ):
             sink(pp, q, fv)
         if len(self.analytic):
             out += self.direct(x, n)
@@ -231,5 +232,5 @@ class FinalGather:
             if self.tick is not None:
                 self.tick("evaluate", i * step / max(len(x), 1), "direct light")
 
-        parts = list(ordered_map(batch, range(0, len(x), step), self.threads, poll))
+        parts = list(ordered_map(batch, range(0, len(x), step), self.threads, poll, self.occ))
         return np.concatenate(parts) if parts else np.zeros((0, 3))

@@ -12,15 +12,6 @@ _PHI2 = 1.32471795724474602596
 _R2 = np.array([1.0 / _PHI2, 1.0 / _PHI2 ** 2])
 
 
-def _fold(uv: np.ndarray) -> np.ndarray:
-    """Unit-square samples (..., 2) to barycentrics (..., 3), uniform on the triangle."""
-    uv = np.where((uv[..., 0] + uv[..., 1] > 1.0)[..., None], 1.0 - uv, uv)
-    out = np.empty(uv.shape[:-1] + (3,))
-    out[..., 1:] = uv
-    out[..., 0] = 1.0 - uv[..., 0] - uv[..., 1]
-    return out
-
-
 def orthonormal(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors (k,3) completing each unit d (k,3) to an orthonormal frame."""
     helper = np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
@@ -89,7 +80,15 @@ def sample_bary(count: int, samples: int, rng: np.random.Generator) -> np.ndarra
     per row, so each row's points are evenly spread and rows are independent.
     """
     k = np.arange(1, samples + 1)[:, None] * _R2[None, :]
-    return _fold((k[None, :, :] + rng.random((count, 1, 2))) % 1.0)
+    uv = k[None, :, :] + rng.random((count, 1, 2))
+    uv -= np.floor(uv)                # mod 1 (np.mod is 2x slower)
+    u, v = uv[..., 0], uv[..., 1]
+    flip = u + v > 1.0                # fold the unit square onto the triangle
+    out = np.empty(uv.shape[:-1] + (3,))
+    out[..., 1] = np.where(flip, 1.0 - u, u)
+    out[..., 2] = np.where(flip, 1.0 - v, v)
+    out[..., 0] = 1.0 - out[..., 1] - out[..., 2]
+    return out
 
 
 def sample_bary_pairs(count: int, samples: int, rng: np.random.Generator

@@ -50,7 +50,10 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
      again (a dim solve without the lights), whose new escaping light makes the next
      proxies — until a round carries less than :data:`COUPLING_TOL` of the reflected
      light, or :data:`COUPLING_ROUNDS`. A closed room needs the rounds (its walls and the
-     objects in it bounce light back and forth); an open floor hardly any.
+     objects in it bounce light back and forth); an open floor hardly any. A round
+     solves again only the clusters its light reaches: the dimmest are left out while
+     their bounds on what they would receive (:func:`incident_bound`, unoccluded) sum to
+     no more than :data:`COUPLING_TOL` of the reflected light.
 
    Every sub-solve refines against the whole scene's :class:`~solver.solve.Reference`, so
    each part gets the accuracy it would get in one solve.
@@ -89,13 +92,14 @@ from .cluster import environment_mask, overlap_pairs
 from .detach import detach as cut
 from .errors import Cancelled, SolverError
 from .footprint import footprint_on_plane, light_vertices
-from .geometry import normals_areas
+from .geometry import normals_areas, subdivide
 from . import lod
 from .lights import intensity, radiance, shape_area, sun_irradiance
 from .scene import CLUSTER, ENVIRONMENT, SUN, Lights, SolverScene
 from .settings import SolverSettings
 from .parallel import CAN_FORK, as_worker, forked_map, in_worker
 from .final_gather import FinalGather
+from .form_factors import point_to_clipped_triangle
 from .hierarchy import Hierarchy
 from .solve import Reference, _bary3, _locate_csr, check_scene, scene_reference, solve
 from .surfaces import _locate_corners, _row_ids, connected_components, find_regions
@@ -107,6 +111,8 @@ PROXY_GROWTH = 1e-2      # proxy boxes are grown by this fraction of their diago
 REST_TOL = 0.02          # an object rests on another within this fraction of the lower's height
 COUPLING_ROUNDS = 4      # at most this many environment <-> cluster exchanges after the first
 COUPLING_TOL = 0.005     # ... stopping when one carries less than this of the reflected light
+BOUND_ANGLE = 0.2        # incident_bound splits emitters larger than this for their distance
+BOUND_SPLITS = 3         # ... at most this many times
 MERGE_ROUNDS = 16        # bound on footprint/assessment merge rounds (a fixpoint comes first)
 
 
@@ -529,10 +535,15 @@ def _escape(sol, objects: np.ndarray) -> np.ndarray:
     return (w / w.sum())[:, None] * esc[None]
 
 
+def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(8,3) corners of a box, x fastest."""
+    return np.array([[x, y, z] for z in (lo[2], hi[2]) for y in (lo[1], hi[1])
+                     for x in (lo[0], hi[0])])
+
+
 def _box_triangles(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """(12,3,3) outward triangles of a box, two per face in the order of :data:`_AXES`."""
-    c = np.array([[x, y, z] for z in (lo[2], hi[2]) for y in (lo[1], hi[1])
-                  for x in (lo[0], hi[0])])
+    c = _box_corners(lo, hi)
     quads = [(1, 3, 7, 5), (0, 4, 6, 2), (2, 6, 7, 3), (0, 1, 5, 4), (4, 5, 7, 6),
              (0, 2, 3, 1)]
     return np.array([[c[q[0]], c[q[i]], c[q[i + 1]]] for q in quads for i in (1, 2)])
@@ -545,6 +556,59 @@ def _proxy(lo, hi, escape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     e = hi - lo
     face_area = np.array([e[1] * e[2]] * 2 + [e[0] * e[2]] * 2 + [e[0] * e[1]] * 2)
     return _box_triangles(lo, hi), np.repeat(escape / (np.pi * face_area[:, None]), 2, 0)
+
+
+def incident_bound(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max: np.ndarray
+                   ) -> np.ndarray:
+    """An upper bound (3,) on the flux (W) that triangles tri (m,3,3) emitting the
+    Lambertian radiance L (m,3) from their front can send into the box [box_min, box_max],
+    occlusion ignored: each one's power pi L A times a bound on its form factor to the box,
+    the smaller of two (both hold for every point of the triangle, of radius r about its
+    centre c):
+
+    - near: the form factor from c to the box grown by r (every point of the triangle sees
+      the box inside that grown box, from c's point of view), summed over the grown box's
+      faces (Lambert's contour integral, clipped to the hemisphere); 1 where c is inside;
+    - far: the box's faces that some corner of the triangle is in front of, their area
+      over pi d^2 (d: c's distance from the box less r), times a bound on the emitter's
+      cosine towards the box.
+
+    Emitters large for their distance are first split (their quarters bound tighter)."""
+    for _ in range(BOUND_SPLITS):
+        c = tri.mean(1)
+        r = np.linalg.norm(tri - c[:, None], axis=2).max(1)
+        d = np.linalg.norm(np.maximum(np.maximum(box_min - c, c - box_max), 0.0), axis=1)
+        big = r > BOUND_ANGLE * d
+        if not big.any():
+            break
+        tri = np.concatenate([tri[~big], subdivide(tri[big]).reshape(-1, 3, 3)])
+        L = np.concatenate([L[~big], np.repeat(L[big], 4, 0)])
+    if len(tri) == 0:
+        return np.zeros(3)
+    c = tri.mean(1)
+    n, A = normals_areas(tri)
+    r = np.linalg.norm(tri - c[:, None], axis=2).max(1)
+    lo, hi = box_min - r[:, None], box_max + r[:, None]
+    unit = _box_triangles(np.zeros(3), np.ones(3))
+    faces = (lo[:, None, None] + unit[None] * (hi - lo)[:, None, None]).reshape(-1, 3, 3)
+    fn, _ = normals_areas(faces)
+    f = point_to_clipped_triangle(np.repeat(c, 12, 0)[:, None], np.repeat(n, 12, 0),
+                                  faces, fn)[:, 0].reshape(-1, 12).sum(1)
+    near = np.where(((c >= lo) & (c <= hi)).all(1), 1.0, np.minimum(f, 1.0))
+    # far: a face (two of the box's triangles) counts where a corner is in front of it
+    box = _box_triangles(box_min, box_max)
+    bn, ba = normals_areas(box)
+    ahead = np.einsum("mcx,fx->mfc", tri, bn) > np.einsum("fx,fx->f", box[:, 0], bn)[:, None]
+    seen = ahead.any(2) @ ba
+    d = np.linalg.norm(np.maximum(np.maximum(box_min - c, c - box_max), 0.0), axis=1) - r
+    # the emitter's cosine towards any box point y from any of its points x: n.(y - x) is
+    # at most the box corners' greatest height over its plane
+    h = np.max(np.einsum("mx,kx->mk", n, _box_corners(box_min, box_max))
+               - np.einsum("mx,mx->m", n, c)[:, None], axis=1)
+    cos = np.clip(np.divide(h, d, out=np.ones_like(d), where=d > 0), 0.0, 1.0)
+    far = np.divide(seen * cos, np.pi * d * d, out=np.ones_like(d), where=d > 0)
+    F = np.minimum(near, far)
+    return (np.pi * L * (A * F)[:, None]).sum(0)
 
 
 def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np.ndarray
@@ -809,13 +873,12 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     if ctx.settings.coupling:
         reflected = max(float(_sum_flux(res_env.flux, *[r.flux for r in results])
                               ["reflected"].max()), 1e-300)
-        new = results
+        new = list(enumerate(results))      # (cluster, its last round's result)
         for rnd in range(COUPLING_ROUNDS):
-            pf = sum(r.escape.sum(0) for r in new)
+            pf = sum((r.escape.sum(0) for _, r in new), np.zeros(3))
             if pf.max() <= COUPLING_TOL * reflected:
                 break
-            p_tri, p_L = zip(*[_proxy(sp.box_min[k], sp.box_max[k], r.escape)
-                               for k, r in enumerate(new)])
+            p_tri, p_L = zip(*[_proxy(sp.box_min[k], sp.box_max[k], r.escape) for k, r in new])
             base = _take(env_scene, np.arange(ne), emission=0.0)
             d_scene, _ = _assemble([base, _new(np.concatenate(p_tri), np.concatenate(p_L),
                                                -1)], Lights.empty())
@@ -827,14 +890,28 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             rounds.append(dict(proxy_W=pf.tolist(), environment=d_env.node))
             if rnd == COUPLING_ROUNDS - 1:
                 break
-            djobs = [cluster_scene(k, d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k]),
-                                   Lights.empty(), True)
-                     for k in range(c)]
-            new = _map(ctx, lambda kj: on_members(kj[0], *kj[1][:3], f"{name}/coupling"),
-                       list(enumerate(djobs)))
-            results = [_add(a, b) for a, b in zip(results, new)]
-            rounds[-1]["clusters_W"] = float(sum(r.flux["incident"].max() for r in new))
-            rounds[-1]["clusters"] = [r.node for r in new]
+            fixed = [d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k]) for k in range(c)]
+            # the clusters this round's light hardly reaches are not solved again: the
+            # dimmest, while their bounds on what they would receive sum to no more than
+            # COUPLING_TOL of the reflected light (the rounds' own stopping rule)
+            bound = np.array([incident_bound(*fixed[k], sp.box_min[k], sp.box_max[k]).max()
+                              for k in range(c)])
+            order = np.argsort(bound, kind="stable")
+            skip = np.zeros(c, bool)
+            skip[order[np.cumsum(bound[order]) <= COUPLING_TOL * reflected]] = True
+            redo = np.flatnonzero(~skip)
+            rounds[-1].update(clusters_skipped=int(skip.sum()),
+                              skipped_bound_W=float(bound[skip].sum()))
+            djobs = [(k, cluster_scene(k, fixed[k], Lights.empty(), True)) for k in redo]
+            solved = _map(ctx, lambda kj: on_members(kj[0], *kj[1][:3], f"{name}/coupling"),
+                          djobs)
+            new = list(zip(redo.tolist(), solved))
+            for k, r in new:
+                results[k] = _add(results[k], r)
+            rounds[-1]["clusters_W"] = float(sum(r.flux["incident"].max() for _, r in new))
+            rounds[-1]["clusters"] = [r.node for _, r in new]
+            if not new:
+                break
 
     # 4. reintegrate: every corner from the part that owns it
     where = np.full(n, -1, np.int64)        # the piece a whole environment triangle is

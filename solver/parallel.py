@@ -27,6 +27,7 @@ from .errors import SolverError
 
 _worker = threading.local()
 CAN_FORK = "fork" in multiprocessing.get_all_start_methods()
+FORK_MIN_ITEMS = 8    # batch loops this long run in processes (a fork costs ~15 ms)
 _forked_jobs = None   # (fn, jobs) of the forked_map starting its workers: they inherit it
 
 
@@ -51,18 +52,23 @@ def batch_rng(seed: int, stream: int, index: int) -> np.random.Generator:
     return np.random.default_rng((int(seed), int(stream), int(index)))
 
 
-def ordered_map(fn, items, threads: int, poll=None):
-    """Yield ``fn(item)`` for each item, in order, computed on up to ``threads`` worker
-    threads (in line when ``threads`` < 2, on a worker, or for one item). ``poll(i)`` runs
-    on the calling thread before item ``i`` is started -- the place for progress reports
-    and the cancel check; an exception it raises stops the loop (the batches already
-    running finish first)."""
+def ordered_map(fn, items, threads: int, poll=None, occ=None):
+    """Yield ``fn(item)`` for each item, in order, computed on up to ``threads`` workers:
+    forked processes where the platform forks (:func:`forked_imap`; ``occ``, the
+    :class:`~solver.visibility.Occluders` the items trace against, gets the workers' ray
+    counts), threads elsewhere; in line when ``threads`` < 2, on a worker, or for one
+    item. ``poll(i)`` runs on the calling thread before item ``i`` is started (or, in
+    processes, about every 0.1 s with the count of items done) -- the place for progress
+    reports and the cancel check; an exception it raises stops the loop."""
     items = list(items)
     if threads < 2 or in_worker() or len(items) < 2:
         for i, it in enumerate(items):
             if poll is not None:
                 poll(i)
             yield fn(it)
+        return
+    if CAN_FORK and len(items) >= FORK_MIN_ITEMS:
+        yield from forked_imap(fn, items, threads, poll, occ, window=2 * threads)
         return
     work = as_worker(fn)
     with ThreadPoolExecutor(max_workers=threads) as pool:
@@ -79,37 +85,47 @@ def ordered_map(fn, items, threads: int, poll=None):
 
 def _serve(conn) -> None:
     """A forked worker: run the jobs whose indices arrive on ``conn``, send back
-    ``(index, ok, result or exception)``, until it receives None."""
+    ``(index, ok, result or exception, rays traced)``, until it receives None."""
     _worker.active = True
-    fn, jobs = _forked_jobs
+    fn, jobs, occ = _forked_jobs
     while True:
         i = conn.recv()
         if i is None:
             return
+        rays0 = occ.rays if occ is not None else 0
         try:
             out = (i, True, fn(jobs[i]))
         except BaseException as exc:  # the caller re-raises it
             out = (i, False, exc)
+        out += ((occ.rays - rays0) if occ is not None else 0,)
         try:
             conn.send(out)
         except Exception as exc:     # a result or an exception that does not pickle
             conn.send((i, False, SolverError(f"a worker's result could not be sent back: "
-                                             f"{type(exc).__name__}: {exc}")))
+                                             f"{type(exc).__name__}: {exc}"), 0))
 
 
 def forked_map(fn, jobs: list, workers: int, poll=None) -> list:
-    """``[fn(job) for job in jobs]``, computed in up to ``workers`` forked processes, each
-    taking the next job when it is free; results (pickled back) in job order. The
-    processes inherit ``fn`` and ``jobs`` by the fork, so neither need pickle, only the
-    results. ``poll(done)`` runs on the calling thread about every 0.1 s (progress, the
+    """``[fn(job) for job in jobs]`` in up to ``workers`` forked processes, each taking the
+    next job when it is free (:func:`forked_imap` without a window)."""
+    return list(forked_imap(fn, jobs, workers, poll))
+
+
+def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
+    """Yield ``fn(job)`` for each job, in job order, computed in up to ``workers`` forked
+    processes; results are pickled back. The processes inherit ``fn`` and ``jobs`` by the
+    fork, so neither need pickle. A free worker takes the next job, unless that job is
+    ``window`` or more jobs ahead of the next result to yield (which bounds the results
+    held here). ``poll(done)`` runs on the calling thread about every 0.1 s (progress, the
     cancel check); an exception it raises -- or one a job raises, re-raised here -- stops
     the workers at once. A worker that dies (killed for memory) is a SolverError, not a
-    hang."""
+    hang. ``occ``: an Occluders whose ray count gets the rays the workers traced."""
     global _forked_jobs
     mp = multiprocessing.get_context("fork")
     n = len(jobs)
+    window = n if window is None else max(int(window), 1)
     procs, conns = [], []
-    _forked_jobs = (fn, jobs)
+    _forked_jobs = (fn, jobs, occ)
     try:
         for _ in range(min(workers, n)):
             ours, theirs = mp.Pipe()
@@ -121,46 +137,50 @@ def forked_map(fn, jobs: list, workers: int, poll=None) -> list:
             conns.append(ours)
     finally:
         _forked_jobs = None
-    results = [None] * n
-    pending = iter(range(n))
+    results = {}
     busy = {}                       # conn -> (process, job index)
-
-    def give(conn, proc):
-        i = next(pending, None)
-        conn.send(i)
-        if i is not None:
-            busy[conn] = (proc, i)
-
-    done = 0
+    idle = list(zip(conns, procs))
+    given = yielded = done = 0
     try:
-        for conn, proc in zip(conns, procs):
-            give(conn, proc)
-        while done < n:
+        while yielded < n:
+            while idle and given < min(n, yielded + window):
+                conn, proc = idle.pop()
+                conn.send(given)
+                busy[conn] = (proc, given)
+                given += 1
             if poll is not None:
                 poll(done)
             ready = wait_ready(list(busy) + [p.sentinel for p, _ in busy.values()], 0.1)
             for conn in [c for c in ready if c in busy]:
                 proc, _ = busy.pop(conn)
                 try:
-                    i, ok, value = conn.recv()
+                    i, ok, value, rays = conn.recv()
                 except EOFError:
                     raise SolverError("a worker process ended without its result (killed "
                                       "for lack of memory?)") from None
                 if not ok:
                     raise value
+                if occ is not None:
+                    occ.count_rays(rays)
                 results[i] = value
                 done += 1
-                give(conn, proc)
+                idle.append((conn, proc))
             for conn, (proc, i) in list(busy.items()):
                 if not proc.is_alive() and not conn.poll():
                     raise SolverError(f"a worker process died solving part {i + 1} of {n} "
                                       f"(exit code {proc.exitcode}; killed for lack of "
                                       "memory?)")
+            while yielded in results:
+                yield results.pop(yielded)
+                yielded += 1
     finally:
+        unfinished = bool(busy) or yielded < n
+        for conn, _ in idle:
+            if not unfinished:
+                conn.send(None)
         for p in procs:
-            if busy or done < n:
+            if unfinished:
                 p.terminate()
             p.join()
         for c in conns:
             c.close()
-    return results

@@ -230,7 +230,7 @@ class Refiner:
             vis, front = sample_visibility(H, self.occ, qi, x, H.normal[pi_], y, f > 0)
             return i, (f * vis).sum(1) * K / front, f.sum(1)
 
-        for i, Fi, Fui in ordered_map(piece, zip(jobs, seeds), self.threads):
+        for i, Fi, Fui in ordered_map(piece, zip(jobs, seeds), self.threads, occ=self.occ):
             F[i], Fu[i] = Fi, Fui
         return F, Fu
 

@@ -54,7 +54,7 @@ class Occluders:
         self.__dict__.update(state)
         self._build()
 
-    def _count(self, n: int) -> None:
+    def count_rays(self, n: int) -> None:
         with self._lock:
             self.rays += n
 
@@ -72,7 +72,7 @@ class Occluders:
         out = np.ones(n)
         if self._scene is None or n == 0:
             return out
-        self._count(n)
+        self.count_rays(n)
         ua, ub = self._to_unit(a), self._to_unit(b)
         if na is not None:
             ua = ua + na * (RAY_EPSILON * np.sign(((ub - ua) * na).sum(1)))[:, None]
@@ -101,7 +101,7 @@ class Occluders:
         out = np.zeros(n, bool)
         if self._scene is None or n == 0:
             return out
-        self._count(n)
+        self.count_rays(n)
         org = self._to_unit(a) + (normal + direction) * RAY_EPSILON
         for s in range(0, n, BATCH):
             d = direction[s:s + BATCH]
@@ -121,7 +121,7 @@ class Occluders:
         out = np.ones(n)
         if self._scene is None or n == 0:
             return out
-        self._count(n)
+        self.count_rays(n)
         org = self._to_unit(a) + direction * RAY_EPSILON
         if normal is not None:
             org = org + normal * RAY_EPSILON

@@ -170,3 +170,45 @@ def test_each_cluster_keeps_the_lights_that_matter_to_it():
     assert sp.n_clusters == 1
     np.testing.assert_array_equal(sp.lights[:, 0], [True, False])
     assert sp.per_light[1, 0] > 0   # it does reach the chair, a little
+
+
+def test_incident_bound_holds_and_is_tight_for_far_emitters():
+    """A coupling round leaves out clusters by :func:`solver.localise.incident_bound`: it
+    must never be below the flux the emitters really send into the box (here, each
+    emitter's power times its form factor to the box, integrated over 400 points of the
+    emitter: the box is convex, so a point sees exactly the faces that face it), and
+    should not be far above it where the emitters are small for their distance (radius
+    under 5 % of it: within 2x)."""
+    from solver.form_factors import point_to_clipped_triangle
+    from solver.geometry import normals_areas, points_at, sample_bary
+    from solver.localise import _box_triangles, incident_bound
+
+    rng = np.random.default_rng(3)
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.6, 0.8])
+    faces = _box_triangles(lo, hi)
+    face_n, _ = normals_areas(faces)
+    exact, bound, far = [], [], []
+    for _ in range(60):
+        dist = rng.uniform(0.2, 6.0)
+        d = rng.standard_normal(3)
+        centre = 0.5 * (lo + hi) + d / np.linalg.norm(d) * (dist + 0.6)
+        size = rng.uniform(0.02, 0.9) * min(dist, 1.0)          # the triangle's radius
+        u, v = np.linalg.qr(rng.standard_normal((3, 3)))[0][:, :2].T
+        phi = np.array([0.0, 2.0, 4.0]) * np.pi / 3
+        tri = (centre + size * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v))[None]
+        L = rng.uniform(0.1, 2.0, (1, 3))
+        n, A = normals_areas(tri)
+        x = points_at(tri, sample_bary(1, 400, rng))[0]            # (400,3)
+        k = len(x)
+        f = point_to_clipped_triangle(np.repeat(x, 12, 0)[:, None], np.repeat(n, 12 * k, 0),
+                                      np.tile(faces, (k, 1, 1)), np.tile(face_n, (k, 1)))
+        F = f.reshape(k, 12).sum(1).mean()
+        exact.append(np.pi * L[0] * A[0] * F)
+        bound.append(incident_bound(tri, L, lo, hi))
+        far.append(size < 0.05 * dist)
+    exact, bound, far = np.array(exact), np.array(bound), np.array(far)
+    assert (bound >= exact * (1 - 0.02)).all()          # 0.02: the 400 points' noise
+    assert exact.max() > 0
+    lit = far & (exact.max(1) > 0)
+    assert lit.sum() >= 5
+    assert (bound[lit] <= 2.0 * exact[lit]).all()

@@ -1,8 +1,11 @@
-"""Forked worker processes for independent solves (:func:`solver.parallel.forked_map`).
+"""Forked worker processes for independent solves (:func:`solver.parallel.forked_map`) and
+for long batch loops (:func:`solver.parallel.ordered_map`, the final gather).
 
 Results come back in job order whatever the workers' speed; a job's exception is raised in
 the caller; a worker that dies (as the kernel kills one out of memory) is a SolverError,
-not a hang; an exception from the caller's poll (the user's cancel) stops the workers at
+not a hang; a batch loop yields in order while holding no more than its window of results,
+and the rays its workers trace are counted in the caller's Occluders; an exception from the
+caller's poll (the user's cancel) stops the workers at
 once. What a cluster solve hands back through the fork (its solution, rebuilt with its own
 embree scene) is tested in test_robustness (one and two workers, the same bake and the
 same values at arbitrary points).
@@ -17,7 +20,7 @@ import numpy as np
 import pytest
 
 from solver import SolverError
-from solver.parallel import CAN_FORK, forked_map, in_worker
+from solver.parallel import CAN_FORK, FORK_MIN_ITEMS, forked_map, in_worker, ordered_map
 from solver.visibility import Occluders
 
 pytestmark = pytest.mark.skipif(not CAN_FORK, reason="this platform cannot fork")
@@ -80,3 +83,44 @@ def test_occluders_pickle_as_their_triangles_and_trace_the_same():
     v = occ.segments_visible(a, b)
     assert 0 < v.mean() < 1
     assert np.array_equal(v, again.segments_visible(a, b))
+
+
+def test_a_batch_loop_runs_in_processes_in_order_and_counts_their_rays():
+    rng = np.random.default_rng(2)
+    tri = rng.random((300, 1, 3)) + 0.05 * rng.standard_normal((300, 3, 3))
+    occ = Occluders(tri)
+    a, b = rng.random((16, 5000, 3)), rng.random((16, 5000, 3))
+    assert len(a) >= FORK_MIN_ITEMS
+    running = []
+
+    def batch(i):
+        time.sleep(0.02 * (i % 3))          # finish out of order
+        return i, os.getpid(), occ.segments_visible(a[i], b[i])
+
+    def poll(done):
+        running.append(done)
+
+    out = list(ordered_map(batch, range(len(a)), 2, poll, occ))
+    assert [r[0] for r in out] == list(range(len(a)))
+    assert os.getpid() not in {r[1] for r in out}
+    assert occ.rays == a.shape[0] * a.shape[1]          # counted here, traced there
+    inline = [occ.segments_visible(a[i], b[i]) for i in range(len(a))]
+    assert all(np.array_equal(r[2], v) for r, v in zip(out, inline))
+    assert running                                       # progress and cancel were polled
+
+
+def test_a_batch_loop_holds_only_its_window():
+    # batch 0 is slow, the rest instant: without a window the other worker would run every
+    # later batch meanwhile and all their results would wait here; with the window (2 x
+    # workers) it may run only batches 1-3 ahead of batch 0
+    def batch(i):
+        t = time.perf_counter()
+        if i == 0:
+            time.sleep(0.5)
+        return i, t, time.perf_counter()
+
+    out = list(ordered_map(batch, range(12), 2))
+    assert [r[0] for r in out] == list(range(12))
+    zero_done = out[0][2]
+    assert all(r[1] < zero_done for r in out[1:4])
+    assert all(r[1] >= zero_done - 1e-3 for r in out[4:])
