@@ -24,7 +24,7 @@ from .geometry import child_bary, sample_in_front
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
 from .parallel import batch_rng, ordered_map
-from .refine import Links, sample_visibility
+from .refine import Links, ray_counts, sample_visibility
 from .scene import AREA, Lights
 from .visibility import Occluders
 
@@ -32,12 +32,6 @@ BATCH_PAIRS = 1 << 16   # (point, link) pairs per array step
 EMITTER_RAYS = 4        # times the shadow rays, per point and bright emitting source
 DIM_PAIR = 1.0          # pairs bringing less than this x the BF threshold get fewer rays
 INSET = 1e-4            # of the way from an output point to its leaf's centre
-
-
-def _ray_counts(budget: np.ndarray) -> np.ndarray:
-    """Shadow rays per pair from a (fractional) budget: the nearest power of two, at least
-    one (few distinct counts, so the pairs trace in a few array batches)."""
-    return np.exp2(np.round(np.log2(np.maximum(budget, 1.0)))).astype(np.int64)
 
 
 class FinalGather:
@@ -130,6 +124,11 @@ class FinalGather:
         offs = np.arange(total) - np.repeat(np.cumsum(c) - c, c)
         pair_link = np.repeat(self.start[el_idx], c) + offs
         K = self.rays
+        # per element, once: what its exposed part radiates (brightest channel), and
+        # whether it emits (a max over 3 columns per pair was 3 % of a cluster's solve)
+        bmax = H.exposed_B(np.arange(H.n)).max(1)
+        emits = H.Be.max(1) > 0
+        Bmax = H.B.max(1)
 
         def batch(s):
             rng = batch_rng(self.seed, 7919, s // BATCH_PAIRS)
@@ -146,14 +145,14 @@ class FinalGather:
             # most K: a pair's shadow noise is (its light)^2 V (1 - V) / rays, so this keeps
             # every dim pair's share of the noise under the bright ones' (DRAFT Cornell:
             # 5.9 -> 3.5 M rays, the same 5.5 % RMS; MEDIUM the same 3.5 %)
-            emitter = (H.Be[q].max(1) > 0) & (f * H.B[q].max(1) > self.bright)
-            light = f * H.exposed_B(q).max(1)
+            light = f * bmax[q]
+            emitter = emits[q] & (f * Bmax[q] > self.bright)
             budget = np.where(emitter, float(K * EMITTER_RAYS),
                               K * np.minimum(1.0, light / (DIM_PAIR * self.bright)))
             if np.isfinite(descend):
                 pp, q, f, pl, budget = self._descend(x, n, pp, q, f, pl, budget, light,
                                                      descend * self.bright)
-            rays = _ray_counts(budget)
+            rays = ray_counts(budget)
             vis = np.zeros(len(pp))
             trace = np.ones(len(pp), bool)
             if reuse.any():

@@ -26,15 +26,22 @@ NONE, FULL, PARTIAL = 0, 1, 2
 def facing(tri_p, n_p, c_p, tri_q, n_q, c_q, tol) -> np.ndarray:
     """(k,) codes NONE / FULL / PARTIAL for pairs of triangles (k,3,3) with unit normals
     (k,3) and centres (k,3); tol is the plane thickness (scale-aware)."""
-    dq = np.einsum("kcx,kx->kc", tri_q - c_p[:, None, :], n_p)  # source corners vs p's plane
-    dp = np.einsum("kcx,kx->kc", tri_p - c_q[:, None, :], n_q)  # receiver corners vs q's plane
-    q_front = (dq > tol).any(1)
-    p_front = (dp > tol).any(1)
-    q_behind = (dq < -tol).any(1)
-    p_behind = (dp < -tol).any(1)
+    dq = _heights(tri_q, n_p, c_p)   # source corners vs p's plane
+    dp = _heights(tri_p, n_q, c_q)   # receiver corners vs q's plane
+    # column by column: max / min over an axis of length 3 are 5x slower
+    q_front = (dq[:, 0] > tol) | (dq[:, 1] > tol) | (dq[:, 2] > tol)
+    p_front = (dp[:, 0] > tol) | (dp[:, 1] > tol) | (dp[:, 2] > tol)
+    q_behind = (dq[:, 0] < -tol) | (dq[:, 1] < -tol) | (dq[:, 2] < -tol)
+    p_behind = (dp[:, 0] < -tol) | (dp[:, 1] < -tol) | (dp[:, 2] < -tol)
     code = np.where(q_front & p_front, FULL, NONE)
     code[(code == FULL) & (q_behind | p_behind)] = PARTIAL
     return code
+
+
+def _heights(tri: np.ndarray, n: np.ndarray, o: np.ndarray) -> np.ndarray:
+    """(k,3) heights of the corners of triangles tri (k,3,3) over the planes through o
+    (k,3) with normals n (k,3) (the offset subtracted after the product: 2x faster)."""
+    return np.einsum("kcx,kx->kc", tri, n) - np.einsum("kx,kx->k", o, n)[:, None]
 
 
 def _contour(P: np.ndarray, x: np.ndarray, nx: np.ndarray) -> np.ndarray:
@@ -77,18 +84,23 @@ def point_to_clipped_triangle(x, nx, tri, nq) -> np.ndarray:
     where unused slots repeat the previous corner (zero-length edges add nothing to
     Lambert's contour integral); points behind the source's plane get 0. Rows whose
     triangle is wholly in front take the 3-corner path. (k,K)."""
-    V = np.broadcast_to(tri[:, None], x.shape[:2] + (3, 3))
-    d = np.einsum("kjcx,kx->kjc", V - x[:, :, None, :], nx)
-    front_of_q = np.einsum("kjx,kx->kj", x - tri[:, None, 0], nq) > 0
-    f = np.zeros(x.shape[:2])
-    whole = (d >= 0).all(-1) & front_of_q
+    # corner heights over each point's plane, (k,K,3); the points' heights over the source's
+    d = (np.einsum("kcx,kx->kc", tri, nx)[:, None, :]
+         - np.einsum("kjx,kx->kj", x, nx)[:, :, None])                 # (k,K,3)
+    front_of_q = (np.einsum("kjx,kx->kj", x, nq)
+                  > np.einsum("kx,kx->k", tri[:, 0], nq)[:, None])    # (k,K)
+    whole = (d[..., 0] >= 0) & (d[..., 1] >= 0) & (d[..., 2] >= 0) & front_of_q
     rows = whole.all(1)
+    if rows.all():
+        return point_to_triangle(x, nx, tri)
+    f = np.zeros(x.shape[:2])
     if rows.any():
         f[rows] = point_to_triangle(x[rows], nx[rows], tri[rows])
     cut = ~rows & front_of_q.any(1)
     if not cut.any():
         return f
-    V, d, x_, nx_ = V[cut], d[cut], x[cut], nx[cut]
+    V = np.broadcast_to(tri[cut][:, None], (int(cut.sum()),) + x.shape[1:2] + (3, 3))
+    d, x_, nx_ = d[cut], x[cut], nx[cut]
     Vn, dn = np.roll(V, -1, axis=2), np.roll(d, -1, axis=2)
     keep = d >= 0
     cross = (d > 0) & (dn < 0) | (d < 0) & (dn > 0)

@@ -10,8 +10,10 @@ receivers and analytic lights. One step evaluates the whole batch:
    the receiver) and the source's size relative to its distance (how much the source's own
    radiosity may vary), each times the source's radiosity and the receiver's weight:
    ``err = w_p B_q max(F_max - F_min, F_pq min(1, A_q / (pi r^2)))`` (BF refinement);
-3. pairs under ``eps`` (or with both elements at the minimum area) get K jittered shadow rays;
-   a partly visible pair whose shadow error ``w_p B_q F 2 min(v, 1 - v)`` is over ``eps`` is
+3. pairs under ``eps`` (or with both elements at the minimum area) get K jittered shadow rays
+   -- a dim pair, bringing its receiver less than ``eps`` (:data:`DIM_LINK`), K times that
+   fraction, at least one (on a 16-office floor's cluster solve most links are to far, dim
+   fixed emitters: 2.7 -> 1.1 s of link form factors); a partly visible pair whose shadow error ``w_p B_q F 2 min(v, 1 - v)`` is over ``eps`` is
    refined too (shadow edges), the others become links with the ray-cast form factor;
 4. the rest split the element responsible (the receiver when its variation dominates, the
    source otherwise, the larger on shadow edges; never one at the minimum area) — all
@@ -42,16 +44,24 @@ CHUNK = 1 << 17       # pairs evaluated per array step
 PIECE = 1 << 13       # pairs per shadow-ray batch (the unit of work of a worker thread)
 NEAR_RATIO = 0.05     # a link is "near" when A_q > NEAR_RATIO pi r^2 ...
 NEAR_FACTOR = 4       # ... and gets this many times the shadow rays
+DIM_LINK = 1.0        # links bringing less than this x eps get fewer samples (at least one)
 RAY_BYTES = 160       # working memory per shadow ray of a batch: 2 points (x, y), the form
                       # factor, visibility and embree's float32 ray/hit records
 CONTACT_LEVELS = 2    # levels below the minimum area for elements along a contact line
+
+
+def ray_counts(budget: np.ndarray) -> np.ndarray:
+    """Shadow rays per pair from a (fractional) budget: the nearest power of two, at least
+    one (few distinct counts, so the pairs trace in a few array batches)."""
+    return np.exp2(np.round(np.log2(np.maximum(budget, 1.0)))).astype(np.int64)
 
 
 @dataclass
 class Links:
     """The links, one row each: receiver and source element rows, the form factor F (with
     visibility), the oracle's kernel error (per unit source radiosity) and the visibility
-    V in [0, 1] the link's shadow rays found (F = V x the unoccluded form factor)."""
+    V in [0, 1] the link's shadow rays found (F = V x the unoccluded form factor; NaN for
+    a dim link, whose few rays cannot tell)."""
 
     FIELDS = ("recv", "src", "F", "kernel", "V")
     recv: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
@@ -168,13 +178,15 @@ class Refiner:
 
         # shadow rays for the pairs the oracle accepts
         oi = np.flatnonzero(ok)
-        F, Fu = self.link_form_factors(p[oi], q[oi], code[oi])
+        F, Fu, K = self.link_form_factors(p[oi], q[oi], code[oi], (wb * F4.mean(1))[oi])
         v = np.divide(F, Fu, out=np.zeros_like(F), where=Fu > 0)
         shadow = 2.0 * np.minimum(v, 1.0 - v) * Fu
         redo = (wb[oi] * shadow > self.eps) & ~floor[oi]
         acc = oi[~redo]
         kernel = np.maximum(np.maximum(var, src_term)[acc], shadow[~redo])
-        self.links.extend(recv=p[acc], src=q[acc], F=F[~redo], kernel=kernel, V=v[~redo])
+        # a dim link's few rays cannot say that its source is wholly visible or hidden
+        V = np.where(K >= self.shadow_rays, v, np.nan)[~redo]
+        self.links.extend(recv=p[acc], src=q[acc], F=F[~redo], kernel=kernel, V=V)
 
         rest = np.ones(len(p), bool)
         rest[acc] = False
@@ -193,9 +205,10 @@ class Refiner:
         new_q = np.concatenate([np.repeat(q[sp], 4), kq.ravel()])
         return new_p, new_q
 
-    def link_form_factors(self, p: np.ndarray, q: np.ndarray, code: np.ndarray
-                          ) -> tuple[np.ndarray, np.ndarray]:
-        """Form factors of pairs with and without visibility, (k,) each.
+    def link_form_factors(self, p: np.ndarray, q: np.ndarray, code: np.ndarray,
+                          light: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Form factors of pairs with and without visibility, and the samples each took,
+        (k,) each.
 
         K jittered point pairs per link, one shadow ray each. The exact point-to-triangle
         form factor (the source clipped to the point's hemisphere for PARTIAL pairs) is
@@ -205,15 +218,22 @@ class Refiner:
         H = self.H
         F, Fu = np.zeros(len(p)), np.zeros(len(p))
         if len(p) == 0:
-            return F, Fu
+            return F, Fu, np.zeros(0, np.int64)
         r2 = ((H.centre[q] - H.centre[p]) ** 2).sum(1)
         near = H.area[q] > NEAR_RATIO * np.pi * r2
+        K = np.where(near, self.shadow_rays * NEAR_FACTOR, self.shadow_rays)
+        if light is not None:
+            # a link bringing its receiver less than the BF threshold (``light``: the
+            # oracle's estimate, weighted as eps is) gets samples in proportion, at least
+            # one: its visibility noise is (light)^2 V (1 - V) / samples, so no dim link's
+            # share of the noise exceeds a bright one's (as the final gather's DIM_PAIR)
+            K = np.minimum(K, ray_counts(K * np.minimum(1.0, light / (DIM_LINK * self.eps))))
         # pieces of a fixed size, each with its own generator drawn here in order: the
         # result does not depend on how many threads evaluate them
         jobs = []
-        for sel, K in ((~near, self.shadow_rays), (near, self.shadow_rays * NEAR_FACTOR)):
-            i = np.flatnonzero(sel)
-            jobs += [(i[s:s + PIECE], K) for s in range(0, len(i), PIECE)]
+        for k in np.unique(K)[::-1]:
+            i = np.flatnonzero(K == k)
+            jobs += [(i[s:s + PIECE], int(k)) for s in range(0, len(i), PIECE)]
         seeds = self.rng.integers(1 << 62, size=len(jobs))
         H.probe_exposure(q, self.occ, self.rng)   # here, on the calling thread: it writes H
 
@@ -232,7 +252,7 @@ class Refiner:
 
         for i, Fi, Fui in ordered_map(piece, zip(jobs, seeds), self.threads, occ=self.occ):
             F[i], Fu[i] = Fi, Fui
-        return F, Fu
+        return F, Fu, K
 
     def rerefine(self, eps: float) -> tuple[np.ndarray, np.ndarray]:
         """Multigridding (§3.6): links whose error under the current B exceeds eps are

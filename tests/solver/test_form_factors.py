@@ -85,3 +85,32 @@ def test_clipped_point_to_triangle_against_brute_force():
         assert got[j] == pytest.approx((a * cos1 * cos2 / (np.pi * r2)).sum(), rel=2e-3)
     # a point behind the source's plane receives nothing
     assert point_to_clipped_triangle(np.array([[[0.8, 0, 0.1]]]), nx, tri, nq)[0, 0] == 0.0
+
+
+def test_dim_links_take_fewer_samples():
+    """A link bringing its receiver a small part of the BF threshold gets samples in
+    proportion (at least one), a bright one all of them; the refinement marks a dim link's
+    visibility unknown (NaN: one ray cannot say its source is wholly visible), so the
+    leaves' gather traces it instead of trusting that ray."""
+    from solver.hierarchy import Hierarchy
+    from solver.refine import FULL, NEAR_FACTOR, Refiner
+    from solver.visibility import Occluders
+
+    recv = grid(1, (0, 0, 0), (1, 0, 0), (0, 1, 0))
+    emit = grid(1, (0, 0, 1), (0, 1, 0), (1, 0, 0))
+    tri = np.concatenate([recv, emit])
+    n = len(tri)
+    H = Hierarchy(tri, np.full((n, 3), 0.5), np.zeros((n, 3)), np.ones(n))
+    far = np.array([[[50.0, 50, 50], [51, 50, 50], [50, 51, 50]]])   # traced, never hit
+    occ = Occluders(far)
+    ref = Refiner(H, occ, np.random.default_rng(0), eps=1.0, min_area=1e-6, plane_tol=1e-9,
+                  shadow_rays=8, light_samples=4, tick=lambda *a: None)
+    p, q = np.array([0, 0, 0, 1]), np.array([2, 3, 2, 3])
+    light = np.array([1e-3, 0.25, 1.0, 5.0])      # x eps
+    H.probe_exposure(q, occ, np.random.default_rng(1))   # the sources' probes, done first
+    rays0 = occ.rays
+    F, Fu, K = ref.link_form_factors(p, q, np.full(4, FULL), light)
+    full = 8 * NEAR_FACTOR                         # the squares are near each other
+    assert K.tolist() == [1, full // 4, full, full]
+    assert occ.rays - rays0 == K.sum()             # one ray per sample
+    assert np.allclose(F, Fu) and (Fu > 0).all()   # nothing occludes: V = 1
