@@ -96,7 +96,9 @@ def point_to_clipped_triangle(x, nx, tri, nq) -> np.ndarray:
     f = np.zeros(x.shape[:2])
     if rows.any():
         f[rows] = point_to_triangle(x[rows], nx[rows], tri[rows])
-    cut = ~rows & front_of_q.any(1)
+    # rows with some point that sees part of the source: a corner in front of its plane
+    some = ((d[..., 0] > 0) | (d[..., 1] > 0) | (d[..., 2] > 0)) & front_of_q
+    cut = ~rows & some.any(1)
     if not cut.any():
         return f
     V = np.broadcast_to(tri[cut][:, None], (int(cut.sum()),) + x.shape[1:2] + (3, 3))

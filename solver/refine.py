@@ -45,6 +45,7 @@ PIECE = 1 << 13       # pairs per shadow-ray batch (the unit of work of a worker
 NEAR_RATIO = 0.05     # a link is "near" when A_q > NEAR_RATIO pi r^2 ...
 NEAR_FACTOR = 4       # ... and gets this many times the shadow rays
 DIM_LINK = 1.0        # links bringing less than this x eps get fewer samples (at least one)
+KNOWN_RAYS = 4        # a link's V says "wholly visible / hidden" from this many rays (or K)
 RAY_BYTES = 160       # working memory per shadow ray of a batch: 2 points (x, y), the form
                       # factor, visibility and embree's float32 ray/hit records
 CONTACT_LEVELS = 2    # levels below the minimum area for elements along a contact line
@@ -185,7 +186,7 @@ class Refiner:
         acc = oi[~redo]
         kernel = np.maximum(np.maximum(var, src_term)[acc], shadow[~redo])
         # a dim link's few rays cannot say that its source is wholly visible or hidden
-        V = np.where(K >= self.shadow_rays, v, np.nan)[~redo]
+        V = np.where(K >= min(KNOWN_RAYS, self.shadow_rays), v, np.nan)[~redo]
         self.links.extend(recv=p[acc], src=q[acc], F=F[~redo], kernel=kernel, V=V)
 
         rest = np.ones(len(p), bool)
