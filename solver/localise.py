@@ -689,12 +689,21 @@ def _supports(scene: SolverScene, rows: np.ndarray) -> tuple[np.ndarray, np.ndar
     return rows[sup[inv] & top], rows[stacked[inv]]
 
 
-def _map(ctx: _Context, fn, jobs: list) -> list:
+def _map(ctx: _Context, fn, jobs: list, size=None) -> list:
     """fn over jobs (independent solves) on ``ctx.threads`` workers from the outermost
     level: forked processes where the platform forks (embreex's ray queries hold the GIL,
     so threads would share one core for them: :mod:`solver.parallel`), threads elsewhere;
     nested levels run in their worker. The main thread polls the user's cancel check and
-    reports progress while it waits."""
+    reports progress while it waits. ``size``: per job, an estimate of its cost (its
+    receiving triangles); the largest start first, so that the last to finish is a small
+    one (results still in job order)."""
+    if size is not None and len(jobs) > 1:
+        order = np.argsort(-np.asarray(size, float), kind="stable")
+        out = _map(ctx, fn, [jobs[i] for i in order])
+        back = [None] * len(jobs)
+        for i, r in zip(order, out):
+            back[i] = r
+        return back
     if in_worker() or ctx.threads < 2 or len(jobs) < 2:
         out = []
         for i, j in enumerate(jobs):
@@ -862,7 +871,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             return _solve_level(sub, sub_env, depth - 1, ctx, nm_, cast)
         return on_members(k, sub, sub_own, sub_obj, nm_)
 
-    results = _map(ctx, run, jobs)
+    results = _map(ctx, run, jobs, [int(j[3].sum()) for j in jobs])
 
     # 3. coupling rounds (block Jacobi; radiosity is linear in the emission, so each round
     # is a dim solve with only the previous round's light as its sources): shell proxies
@@ -904,7 +913,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                               skipped_bound_W=float(bound[skip].sum()))
             djobs = [(k, cluster_scene(k, fixed[k], Lights.empty(), True)) for k in redo]
             solved = _map(ctx, lambda kj: on_members(kj[0], *kj[1][:3], f"{name}/coupling"),
-                          djobs)
+                          djobs, [int(j[1][1].sum()) for j in djobs])
             new = list(zip(redo.tolist(), solved))
             for k, r in new:
                 results[k] = _add(results[k], r)
