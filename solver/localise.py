@@ -472,7 +472,8 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
                 seconds=time.perf_counter() - t0, phases=rep["phases"],
                 incident_W=np.asarray(flux["incident"]).tolist(),
                 reflected_W=np.asarray(flux["reflected"]).tolist(),
-                counts={k: rep["counts"][k] for k in ("roots", "elements", "links", "rays")},
+                counts={k: rep["counts"][k] for k in ("roots", "elements", "links", "rays",
+                                                    "iterations", "residual")},
                 capped=bool(rep["counts"].get("refinement_capped", False)))
     return _Result(H=H, evaluate=_SolutionIrradiance(sol), flux=flux, escape=esc, node=node,
                    fixed=partial(_fixed_emitters, sol), solution=sol)

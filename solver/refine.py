@@ -223,12 +223,20 @@ class Refiner:
         r2 = ((H.centre[q] - H.centre[p]) ** 2).sum(1)
         near = H.area[q] > NEAR_RATIO * np.pi * r2
         K = np.where(near, self.shadow_rays * NEAR_FACTOR, self.shadow_rays)
+        H.probe_exposure(q, self.occ, self.rng)   # here, on the calling thread: it writes H
         if light is not None:
             # a link bringing its receiver less than the BF threshold (``light``: the
             # oracle's estimate, weighted as eps is) gets samples in proportion, at least
             # one: its visibility noise is (light)^2 V (1 - V) / samples, so no dim link's
-            # share of the noise exceeds a bright one's (as the final gather's DIM_PAIR)
-            K = np.minimum(K, ray_counts(K * np.minimum(1.0, light / (DIM_LINK * self.eps))))
+            # share of the noise exceeds a bright one's (as the final gather's DIM_PAIR).
+            # Not between elements partly inside a closed object (or not probed yet): such
+            # a source radiates B / e, so a receiver's few rays that miss its enclosure
+            # would be amplified 1 / e -- on a 16-office floor two cluster solves stopped
+            # converging (100 iterations at 3 % residual)
+            dim_ok = (H.probed[p] & (H.exposed_fraction(p) >= 1.0)
+                      & (H.exposed_fraction(q) >= 1.0))
+            K = np.where(dim_ok, np.minimum(K, ray_counts(
+                K * np.minimum(1.0, light / (DIM_LINK * self.eps)))), K)
         # pieces of a fixed size, each with its own generator drawn here in order: the
         # result does not depend on how many threads evaluate them
         jobs = []
@@ -236,7 +244,6 @@ class Refiner:
             i = np.flatnonzero(K == k)
             jobs += [(i[s:s + PIECE], int(k)) for s in range(0, len(i), PIECE)]
         seeds = self.rng.integers(1 << 62, size=len(jobs))
-        H.probe_exposure(q, self.occ, self.rng)   # here, on the calling thread: it writes H
 
         def piece(job):
             (i, K), seed = job

@@ -132,11 +132,46 @@ def test_coupling_rounds_keep_a_closed_rooms_light():
     loc = solve_localised(scene, st)
     assert loc.report["counts"]["clusters"] == 1
     assert len(loc.report["hierarchy"]["coupling"]) >= 2
+    # the walls' answer to the boxes is bright: their cluster is solved again
+    assert loc.report["hierarchy"]["coupling"][0]["clusters_skipped"] == 0
     coupled = loc.flux()["reflected"].max() / ref - 1
     bare = solve_localised(scene, SolverSettings.preset("DRAFT", recursion_depth=0,
                                                         coupling=False))
     uncoupled = bare.flux()["reflected"].max() / ref - 1
     assert abs(coupled) < 0.05 and uncoupled < -0.2
+
+
+def test_an_open_floors_dim_coupling_round_leaves_out_what_it_hardly_reaches():
+    """Four chairs on an open floor: the floor's answer to their proxies hardly reaches
+    them, so the round leaves clusters out, their bounds summing to at most COUPLING_TOL
+    of the reflected light, and the bake still keeps the hierarchical solve's light."""
+    from solver.localise import COUPLING_TOL
+    scene, _ = to_solver_scene(chairs_scene(4, seed=4))
+    st = SolverSettings.preset("DRAFT", recursion_depth=0)
+    loc = solve_localised(scene, st)
+    reflected = loc.flux()["reflected"].max()
+    rounds = loc.report["hierarchy"]["coupling"]
+    assert rounds and rounds[0]["clusters_skipped"] >= 1
+    assert 0 < rounds[0]["skipped_bound_W"] <= COUPLING_TOL * reflected
+    assert len(rounds[0]["clusters"]) == 4 - rounds[0]["clusters_skipped"]
+    ref = solve(scene, st).flux()["reflected"].max()
+    assert abs(reflected / ref - 1) < 0.02
+
+    # every sub-solve converged (dim links' single rays once made two of a 16-office
+    # floor's cluster solves run to the iteration cap at a 3 % residual)
+    def solves(node):
+        if node.get("kind") == "solve":
+            yield node
+        kids = [node.get("environment")] + node.get("clusters", [])
+        for r in node.get("coupling", []):
+            kids += [r.get("environment")] + r.get("clusters", [])
+        for k in kids:
+            if k:
+                yield from solves(k)
+
+    found = list(solves(loc.report["hierarchy"]))
+    assert len(found) >= 5
+    assert all(n["counts"]["residual"] < st.residual_tolerance for n in found if "counts" in n)
 
 
 def test_each_cluster_keeps_the_lights_that_matter_to_it():
