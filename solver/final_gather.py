@@ -124,11 +124,12 @@ class FinalGather:
         offs = np.arange(total) - np.repeat(np.cumsum(c) - c, c)
         pair_link = np.repeat(self.start[el_idx], c) + offs
         K = self.rays
-        # per element, once: what its exposed part radiates (brightest channel), and
-        # whether it emits (a max over 3 columns per pair was 3 % of a cluster's solve)
-        bmax = H.exposed_B(np.arange(H.n)).max(1)
+        # per element, once (a max over 3 columns per pair was 3 % of a cluster's solve):
+        # what its exposed part radiates and its mean radiosity (brightest channel), and
+        # whether it emits
+        exposed_max = H.exposed_B(np.arange(H.n)).max(1)
+        B_max = H.B.max(1)
         emits = H.Be.max(1) > 0
-        Bmax = H.B.max(1)
 
         def batch(s):
             rng = batch_rng(self.seed, 7919, s // BATCH_PAIRS)
@@ -145,8 +146,8 @@ class FinalGather:
             # most K: a pair's shadow noise is (its light)^2 V (1 - V) / rays, so this keeps
             # every dim pair's share of the noise under the bright ones' (DRAFT Cornell:
             # 5.9 -> 3.5 M rays, the same 5.5 % RMS; MEDIUM the same 3.5 %)
-            light = f * bmax[q]
-            emitter = emits[q] & (f * Bmax[q] > self.bright)
+            light = f * exposed_max[q]
+            emitter = emits[q] & (f * B_max[q] > self.bright)
             budget = np.where(emitter, float(K * EMITTER_RAYS),
                               K * np.minimum(1.0, light / (DIM_PAIR * self.bright)))
             if np.isfinite(descend):

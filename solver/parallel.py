@@ -1,15 +1,21 @@
-"""Workers for the solver's loops: threads for batch loops, processes for whole solves.
+"""Workers for the solver's loops: forked processes for whole solves and long batch loops,
+threads for short loops and where the platform cannot fork.
 
 numpy's large array operations release the GIL; embreex's ray queries do not (measured:
 a million occlusion rays take as long on two threads as on one). So two threads overlap
-only a batch's array work with another's rays: the DRAFT Cornell solve and gather take
-6.2 s instead of 7.3 s on a quiet 2-core machine. Independent solves (a localised scene's
-clusters) therefore run in forked worker processes (:func:`forked_map`) where the platform
-can fork (Linux, macOS), on threads elsewhere. One rule keeps the machine from being
-over-subscribed: a thread or process that is already a worker (a localised cluster
-solve, :func:`solver.localise._map`) runs its own loops in line.
+only a batch's array work with another's rays. Independent solves (a localised scene's
+clusters, :func:`forked_map`) and batch loops of :data:`FORK_MIN_ITEMS` or more batches
+(the final gather's, :func:`ordered_map`) therefore run in forked worker processes where
+the platform can fork (Linux, macOS): a fork of the solving process costs about 15 ms,
+its batches are inherited through it and only their results are pickled back (DRAFT
+Cornell evaluation: 2.0 s on threads, 1.2 s in processes of 64k-pair batches). Shorter
+loops (a refinement step's few link batches) stay on threads, where a fork would cost
+more than it saves.
+One rule keeps the machine from being over-subscribed: a thread or process that is
+already a worker (a localised cluster solve, :func:`solver.localise._map`) runs its own
+loops in line.
 
-Results never depend on the thread count: each batch gets its own random generator,
+Results never depend on the worker count: each batch gets its own random generator,
 seeded from the caller's seed and the batch's index (:func:`batch_rng`), and results come
 back in batch order.
 """
@@ -28,7 +34,7 @@ from .errors import SolverError
 _worker = threading.local()
 CAN_FORK = "fork" in multiprocessing.get_all_start_methods()
 FORK_MIN_ITEMS = 8    # batch loops this long run in processes (a fork costs ~15 ms)
-_forked_jobs = None   # (fn, jobs) of the forked_map starting its workers: they inherit it
+_forked_jobs = None   # (fn, jobs, occ) of the map starting its workers: they inherit it
 
 
 def in_worker() -> bool:
