@@ -89,7 +89,9 @@ def test_clipped_point_to_triangle_against_brute_force():
 
 def test_dim_links_take_fewer_samples():
     """A link bringing its receiver a small part of the BF threshold gets samples in
-    proportion (at least one), a bright one all of them; the refinement marks a dim link's
+    proportion (at least one), a bright one all of them -- between wholly exposed, probed
+    elements only (a partly enclosed source radiates B / e, which would amplify a
+    receiver's single ray 1 / e); the refinement marks a dim link's
     visibility unknown (NaN: one ray cannot say its source is wholly visible), so the
     leaves' gather traces it instead of trusting that ray."""
     from solver.hierarchy import Hierarchy
@@ -107,10 +109,13 @@ def test_dim_links_take_fewer_samples():
                   shadow_rays=8, light_samples=4, tick=lambda *a: None)
     p, q = np.array([0, 0, 0, 1]), np.array([2, 3, 2, 3])
     light = np.array([1e-3, 0.25, 1.0, 5.0])      # x eps
-    H.probe_exposure(q, occ, np.random.default_rng(1))   # the sources' probes, done first
+    full = 8 * NEAR_FACTOR                         # the squares are near each other
+    # receivers not probed yet (they might lie partly inside a closed object): all samples
+    _, _, K = ref.link_form_factors(p, q, np.full(4, FULL), light)
+    assert K.tolist() == [full] * 4
+    H.probe_exposure(np.r_[p, q], occ, np.random.default_rng(1))   # wholly exposed
     rays0 = occ.rays
     F, Fu, K = ref.link_form_factors(p, q, np.full(4, FULL), light)
-    full = 8 * NEAR_FACTOR                         # the squares are near each other
     assert K.tolist() == [1, full // 4, full, full]
     assert occ.rays - rays0 == K.sum()             # one ray per sample
     assert np.allclose(F, Fu) and (Fu > 0).all()   # nothing occludes: V = 1
