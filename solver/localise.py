@@ -559,6 +559,15 @@ def _proxy(lo, hi, escape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return _box_triangles(lo, hi), np.repeat(escape / (np.pi * face_area[:, None]), 2, 0)
 
 
+def _radius_and_distance(tri: np.ndarray, c: np.ndarray, box_min: np.ndarray,
+                         box_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(m,) radii of triangles tri (m,3,3) about their centres c (m,3), and (m,) the
+    centres' distances from the box [box_min, box_max] (0 inside)."""
+    r = np.linalg.norm(tri - c[:, None], axis=2).max(1)
+    d = np.linalg.norm(np.maximum(np.maximum(box_min - c, c - box_max), 0.0), axis=1)
+    return r, d
+
+
 def incident_bound(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max: np.ndarray
                    ) -> np.ndarray:
     """An upper bound (3,) on the flux (W) that triangles tri (m,3,3) emitting the
@@ -575,20 +584,19 @@ def incident_bound(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max:
       cosine towards the box.
 
     Emitters large for their distance are first split (their quarters bound tighter)."""
+    if len(tri) == 0:
+        return np.zeros(3)
+    c = tri.mean(1)
+    r, d = _radius_and_distance(tri, c, box_min, box_max)
     for _ in range(BOUND_SPLITS):
-        c = tri.mean(1)
-        r = np.linalg.norm(tri - c[:, None], axis=2).max(1)
-        d = np.linalg.norm(np.maximum(np.maximum(box_min - c, c - box_max), 0.0), axis=1)
         big = r > BOUND_ANGLE * d
         if not big.any():
             break
         tri = np.concatenate([tri[~big], subdivide(tri[big]).reshape(-1, 3, 3)])
         L = np.concatenate([L[~big], np.repeat(L[big], 4, 0)])
-    if len(tri) == 0:
-        return np.zeros(3)
-    c = tri.mean(1)
+        c = tri.mean(1)
+        r, d = _radius_and_distance(tri, c, box_min, box_max)
     n, A = normals_areas(tri)
-    r = np.linalg.norm(tri - c[:, None], axis=2).max(1)
     lo, hi = box_min - r[:, None], box_max + r[:, None]
     unit = _box_triangles(np.zeros(3), np.ones(3))
     faces = (lo[:, None, None] + unit[None] * (hi - lo)[:, None, None]).reshape(-1, 3, 3)
@@ -601,7 +609,7 @@ def incident_bound(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max:
     bn, ba = normals_areas(box)
     ahead = np.einsum("mcx,fx->mfc", tri, bn) > np.einsum("fx,fx->f", box[:, 0], bn)[:, None]
     seen = ahead.any(2) @ ba
-    d = np.linalg.norm(np.maximum(np.maximum(box_min - c, c - box_max), 0.0), axis=1) - r
+    d = d - r                     # the triangle's nearest possible point
     # the emitter's cosine towards any box point y from any of its points x: n.(y - x) is
     # at most the box corners' greatest height over its plane
     h = np.max(np.einsum("mx,kx->mk", n, _box_corners(box_min, box_max))
@@ -638,8 +646,7 @@ def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np
     count = len(sel)
     while len(sel):
         c = Hh.centre[sel]
-        size = np.linalg.norm(Hh.tri[sel] - c[:, None], axis=2).max(1)
-        dist = np.linalg.norm(np.maximum(np.maximum(box_min - c, c - box_max), 0.0), axis=1)
+        size, dist = _radius_and_distance(Hh.tri[sel], c, box_min, box_max)
         split = (Hh.first_child[sel] >= 0) & (size > FIXED_EMITTER_ANGLE * dist)
         if count + 3 * int(split.sum()) > FIXED_EMITTERS:   # the nearest first, to the cap
             order = np.argsort(dist[split] - size[split], kind="stable")

@@ -10,11 +10,12 @@ receivers and analytic lights. One step evaluates the whole batch:
    the receiver) and the source's size relative to its distance (how much the source's own
    radiosity may vary), each times the source's radiosity and the receiver's weight:
    ``err = w_p B_q max(F_max - F_min, F_pq min(1, A_q / (pi r^2)))`` (BF refinement);
-3. pairs under ``eps`` (or with both elements at the minimum area) get K jittered shadow rays
-   -- a dim pair, bringing its receiver less than ``eps`` (:data:`DIM_LINK`), K times that
-   fraction, at least one (on a 16-office floor's cluster solve most links are to far, dim
-   fixed emitters: 2.7 -> 1.1 s of link form factors); a partly visible pair whose shadow error ``w_p B_q F 2 min(v, 1 - v)`` is over ``eps`` is
-   refined too (shadow edges), the others become links with the ray-cast form factor;
+3. pairs under ``eps`` (or with both elements at the minimum area) get K jittered shadow
+   rays -- a dim pair between wholly exposed elements, bringing its receiver less than
+   ``eps`` (:data:`DIM_LINK`), K times that fraction, at least one (on a 16-office floor's
+   cluster solve: 2.7 -> 1.1 s of link form factors); a partly visible pair whose shadow
+   error ``w_p B_q F 2 min(v, 1 - v)`` is over ``eps`` is refined too (shadow edges), the
+   others become links with the ray-cast form factor;
 4. the rest split the element responsible (the receiver when its variation dominates, the
    source otherwise, the larger on shadow edges; never one at the minimum area) — all
    splits of a step in one batch — and their child pairs form the next wavefront.
@@ -207,7 +208,8 @@ class Refiner:
         return new_p, new_q
 
     def link_form_factors(self, p: np.ndarray, q: np.ndarray, code: np.ndarray,
-                          light: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                          light: np.ndarray | None = None
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Form factors of pairs with and without visibility, and the samples each took,
         (k,) each.
 
