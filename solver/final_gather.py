@@ -46,6 +46,7 @@ class FinalGather:
         order = np.argsort(links.recv, kind="stable")
         self.src = links.src[order]
         self.V = links.V[order]
+        self.W = links.W[order]    # a roulette survivor's weight (refine.Refiner.roulette)
         self.count = np.bincount(links.recv, minlength=H.n)
         self.start = np.r_[0, np.cumsum(self.count)[:-1]]
         self.analytic = np.flatnonzero(lights.kind != AREA)
@@ -84,8 +85,8 @@ class FinalGather:
                  link_visibility=False, descend=1.0) -> np.ndarray:
         """The final gather as weights, independent of the radiosities. For points (root
         rows (k,), barycentrics (k,3)) calls ``sink(point (m,), source element (m,), F V
-        (m,))`` batch by batch -- F the exact form factor from the point, V the visibility
-        its shadow rays found; the irradiance is ``sum F V B[source] / exposure[source]``
+        (m,))`` batch by batch -- F the exact form factor from the point times the link's roulette
+        weight (:meth:`refine.Refiner.roulette`), V the visibility its shadow rays found; the irradiance is ``sum F V B[source] / exposure[source]``
         per point -- and returns the direct irradiance (k,3) from the analytic lights.
         ``link_visibility``: where a link's own rays found its source wholly visible or
         wholly hidden, take that instead of tracing (for the leaves' gather inside the
@@ -146,10 +147,15 @@ class FinalGather:
             # most K: a pair's shadow noise is (its light)^2 V (1 - V) / rays, so this keeps
             # every dim pair's share of the noise under the bright ones' (DRAFT Cornell:
             # 5.9 -> 3.5 M rays, the same 5.5 % RMS; MEDIUM the same 3.5 %)
+            # A roulette survivor (refine.Refiner.roulette) gets the rays of the light it
+            # stands for, W times its own, but descends as the link would without the
+            # roulette: on its own light (descending changes the estimate near a
+            # contact, and the links it stands for would not have descended)
             light = f * exposed_max[q]
-            emitter = emits[q] & (f * B_max[q] > self.bright)
+            W = self.W[pl]
+            emitter = emits[q] & (f * W * B_max[q] > self.bright)
             budget = np.where(emitter, float(K * EMITTER_RAYS),
-                              K * np.minimum(1.0, light / (DIM_PAIR * self.bright)))
+                              K * np.minimum(1.0, light * W / (DIM_PAIR * self.bright)))
             if np.isfinite(descend):
                 pp, q, f, pl, budget = self._descend(x, n, pp, q, f, pl, budget, light,
                                                      descend * self.bright)
@@ -169,7 +175,7 @@ class FinalGather:
                 v, front = sample_visibility(H, self.occ, q[lit], xa, n[pp[lit]], y,
                                              np.ones(y.shape[:2], bool))
                 vis[lit] = v.sum(1) / front
-            return pp, q, f * vis
+            return pp, q, f * vis * self.W[pl]
 
         def poll(i):
             if self.tick is not None:  # progress, and the caller's cancel check

@@ -13,9 +13,11 @@ receivers and analytic lights. One step evaluates the whole batch:
 3. pairs under ``eps`` (or with both elements at the minimum area) get K jittered shadow
    rays -- a dim pair between wholly exposed elements, bringing its receiver less than
    ``eps`` (:data:`DIM_LINK`), K times that fraction, at least one (on a 16-office floor's
-   cluster solve: 2.7 -> 1.1 s of link form factors); a partly visible pair whose shadow
-   error ``w_p B_q F 2 min(v, 1 - v)`` is over ``eps`` is refined too (shadow edges), the
-   others become links with the ray-cast form factor;
+   cluster solve: 2.7 -> 1.1 s of link form factors); one bringing less than ROULETTE x
+   eps first plays Russian roulette (:meth:`Refiner.roulette`: it survives with a
+   probability in proportion to its light and carries the inverse as its weight). A
+   partly visible pair whose shadow error ``w_p B_q F 2 min(v, 1 - v)`` is over ``eps``
+   is refined too (shadow edges), the others become links with the ray-cast form factor;
 4. the rest split the element responsible (the receiver when its variation dominates, the
    source otherwise, the larger on shadow edges; never one at the minimum area) — all
    splits of a step in one batch — and their child pairs form the next wavefront.
@@ -47,6 +49,10 @@ NEAR_RATIO = 0.05     # a link is "near" when A_q > NEAR_RATIO pi r^2 ...
 NEAR_FACTOR = 4       # ... and gets this many times the shadow rays
 DIM_LINK = 1.0        # links bringing less than this x eps get fewer samples (at least one)
 KNOWN_RAYS = 4        # a link's V says "wholly visible / hidden" from this many rays (or K)
+ROULETTE = 1.0 / 32   # links bringing less than this x eps survive with probability in
+                      # proportion to their light (and carry 1 / that probability) ...
+MAX_GAIN = 1.0 / 64   # ... at least their gain rho F / e over this, and only pairs at least
+ROULETTE_FAR = 3.0    # this many times their radii's sum apart play
 RAY_BYTES = 160       # working memory per shadow ray of a batch: 2 points (x, y), the form
                       # factor, visibility and embree's float32 ray/hit records
 CONTACT_LEVELS = 2    # levels below the minimum area for elements along a contact line
@@ -61,16 +67,23 @@ def ray_counts(budget: np.ndarray) -> np.ndarray:
 @dataclass
 class Links:
     """The links, one row each: receiver and source element rows, the form factor F (with
-    visibility), the oracle's kernel error (per unit source radiosity) and the visibility
-    V in [0, 1] the link's shadow rays found (F = V x the unoccluded form factor; NaN for
-    a dim link, whose few rays cannot tell)."""
+    visibility), the oracle's kernel error (per unit source radiosity), the visibility
+    V in [0, 1] the link's shadow rays found (F = W V x the unoccluded form factor; NaN
+    for a dim link, whose few rays cannot tell) and the weight W >= 1 of a link that
+    survived the roulette of negligible links (1 / its survival probability; F includes
+    it, the kernel does not, a gather that evaluates the link again multiplies by it)."""
 
-    FIELDS = ("recv", "src", "F", "kernel", "V")
+    FIELDS = ("recv", "src", "F", "kernel", "V", "W")
     recv: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     src: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     F: np.ndarray = field(default_factory=lambda: np.zeros(0))
     kernel: np.ndarray = field(default_factory=lambda: np.zeros(0))
     V: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    W: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def __post_init__(self) -> None:
+        if len(self.W) != len(self.recv):
+            self.W = np.ones(len(self.recv))
 
     def __len__(self) -> int:
         return len(self.recv)
@@ -178,20 +191,30 @@ class Refiner:
         floor = min_p & min_q
         ok = (np.maximum(e_recv, e_src) <= self.eps) | floor
 
-        # shadow rays for the pairs the oracle accepts
+        # the pairs the oracle accepts, less the negligible ones the roulette drops
         oi = np.flatnonzero(ok)
-        F, Fu, K = self.link_form_factors(p[oi], q[oi], code[oi], (wb * F4.mean(1))[oi])
+        light = (wb * F4.mean(1))[oi]
+        W = self.roulette(p[oi], q[oi], code[oi], light,
+                          (H.rho[p].max(1) * F4.mean(1))[oi])
+        dropped, live = oi[W == 0], W > 0
+        oi, light, W = oi[live], light[live], W[live]
+        # shadow rays for the others
+        F, Fu, K = self.link_form_factors(p[oi], q[oi], code[oi], light * W)
         v = np.divide(F, Fu, out=np.zeros_like(F), where=Fu > 0)
         shadow = 2.0 * np.minimum(v, 1.0 - v) * Fu
+        # a survivor's own error (not its weight's) decides: splitting or re-refining it
+        # would roll its children again without the weight it already stands for
         redo = (wb[oi] * shadow > self.eps) & ~floor[oi]
         acc = oi[~redo]
+        W = W[~redo]
         kernel = np.maximum(np.maximum(var, src_term)[acc], shadow[~redo])
         # a dim link's few rays cannot say that its source is wholly visible or hidden
         V = np.where(K >= min(KNOWN_RAYS, self.shadow_rays), v, np.nan)[~redo]
-        self.links.extend(recv=p[acc], src=q[acc], F=F[~redo], kernel=kernel, V=V)
+        self.links.extend(recv=p[acc], src=q[acc], F=F[~redo] * W, kernel=kernel, V=V, W=W)
 
         rest = np.ones(len(p), bool)
         rest[acc] = False
+        rest[dropped] = False
         shadow_split = np.zeros(len(p), bool)
         shadow_split[oi[redo]] = True
         # who splits: receiver when its variation dominates, source otherwise, the larger
@@ -206,6 +229,52 @@ class Refiner:
         new_p = np.concatenate([kp.ravel(), np.repeat(p[sq], 4)])
         new_q = np.concatenate([np.repeat(q[sp], 4), kq.ravel()])
         return new_p, new_q
+
+    def roulette(self, p: np.ndarray, q: np.ndarray, code: np.ndarray, light: np.ndarray,
+                 gain: np.ndarray) -> np.ndarray:
+        """Russian roulette on negligible links: (k,) weights, 0 for a pair dropped, 1 / its
+        survival probability for a survivor, 1 for the others.
+
+        A pair the oracle accepts whose light (``light``: its estimate, weighted as eps
+        is) is under ROULETTE x eps survives with probability light / (ROULETTE x eps)
+        and then carries 1 / that probability, so the light it stands for is kept in
+        expectation (the thesis's lazy linking, §3.4, drops such pairs and their light).
+        The noise this adds to a receiver is at most sqrt(ROULETTE x eps x the light of
+        its roulette pairs). On a 16-office floor's cluster solve 83 % of the links
+        brought less than 0.01 eps, 0.8 % of the light together, and each cost its
+        shadow rays and a form factor in the leaves' gather and at every output point.
+
+        - The probability is at least the gain rho_p F / e_q (``gain``: rho_p F; e_q the
+          source's exposure, probed here) over MAX_GAIN: no survivor passes on more than
+          MAX_GAIN of its source's mean radiosity, so none feeds back into the iteration.
+        - Only wholly facing pairs play, ROULETTE_FAR times their radii's sum apart: the
+          oracle's estimate of the others is not trustworthy, and the gathers evaluate
+          a survivor again at every point of its receiver, times its weight (a floor
+          root reaching to a chair's wheel made single vertices spike; at MEDIUM the
+          chair's per-vertex RMS against the solve without roulette was 9.8 %, with
+          this rule 2.7 %, below the 2.9 % between two seeds -- both measured before
+          :func:`sample_visibility`'s rule for inside points).
+        - The gathers do not descend to a survivor's source's children for its weighted
+          light (:meth:`FinalGather.transfer`): the links it stands for would not."""
+        H = self.H
+        W = np.ones(len(p))
+        c = np.flatnonzero((code == FULL) & (light < ROULETTE * self.eps))
+        if len(c) == 0:
+            return W
+        # far apart for both sizes: every receiver point then sees the source within a
+        # factor (FAR / (FAR - 1))^2 of the mean, so a survivor's weight cannot make one
+        # output point's value spike (a floor's root reaching to a chair's wheel)
+        r = np.sqrt(((H.centre[q[c]] - H.centre[p[c]]) ** 2).sum(1))
+        c = c[r >= ROULETTE_FAR * (_radius(H, p[c]) + _radius(H, q[c]))]
+        # what a source partly inside a closed object passes on, probed here (the oracle
+        # took it for wholly exposed)
+        e0 = np.maximum(H.exposed_fraction(q[c]), H.MIN_EXPOSURE)
+        H.probe_exposure(q[c], self.occ, self.rng)
+        e1 = np.maximum(H.exposed_fraction(q[c]), H.MIN_EXPOSURE)
+        prob = np.minimum(1.0, np.maximum(light[c] * e0 / e1 / (ROULETTE * self.eps),
+                                          gain[c] / e1 / MAX_GAIN))
+        W[c] = np.where(self.rng.random(len(c)) < prob, 1.0 / np.maximum(prob, 1e-300), 0.0)
+        return W
 
     def link_form_factors(self, p: np.ndarray, q: np.ndarray, code: np.ndarray,
                           light: np.ndarray | None = None
@@ -225,18 +294,18 @@ class Refiner:
         r2 = ((H.centre[q] - H.centre[p]) ** 2).sum(1)
         near = H.area[q] > NEAR_RATIO * np.pi * r2
         K = np.where(near, self.shadow_rays * NEAR_FACTOR, self.shadow_rays)
-        H.probe_exposure(q, self.occ, self.rng)   # here, on the calling thread: it writes H
+        # both ends' exposures, here on the calling thread (it writes H)
+        H.probe_exposure(np.concatenate([p, q]), self.occ, self.rng)
         if light is not None:
             # a link bringing its receiver less than the BF threshold (``light``: the
             # oracle's estimate, weighted as eps is) gets samples in proportion, at least
             # one: its visibility noise is (light)^2 V (1 - V) / samples, so no dim link's
             # share of the noise exceeds a bright one's (as the final gather's DIM_PAIR).
-            # Not between elements partly inside a closed object (or not probed yet): such
+            # Not between elements partly inside a closed object: such
             # a source radiates B / e, so a receiver's few rays that miss its enclosure
             # would be amplified 1 / e -- on a 16-office floor two cluster solves stopped
             # converging (100 iterations at 3 % residual)
-            dim_ok = (H.probed[p] & (H.exposed_fraction(p) >= 1.0)
-                      & (H.exposed_fraction(q) >= 1.0))
+            dim_ok = (H.exposed_fraction(p) >= 1.0) & (H.exposed_fraction(q) >= 1.0)
             K = np.where(dim_ok, np.minimum(K, ray_counts(
                 K * np.minimum(1.0, light / (DIM_LINK * self.eps)))), K)
         # pieces of a fixed size, each with its own generator drawn here in order: the
@@ -269,8 +338,9 @@ class Refiner:
         removed and returned as candidate pairs for :meth:`refine_pairs`."""
         H, L = self.H, self.links
         e_exp = H.exposure[L.src]
+        F = L.F / L.W      # a roulette survivor's own error, as in _step
         err = H.weight[L.recv] * H.boost[L.recv] * (H.B[L.src].max(1) / e_exp * (
-            L.kernel + 2.0 * L.F * np.minimum(e_exp, 1.0 - e_exp)) + L.F * H.Brange[L.src])
+            L.kernel + 2.0 * F * np.minimum(e_exp, 1.0 - e_exp)) + F * H.Brange[L.src])
         floor = self.at_min_area(L.recv) & self.at_min_area(L.src)
         redo = (err > eps) & ~floor
         p, q = L.recv[redo], L.src[redo]
@@ -308,6 +378,11 @@ class Refiner:
         return Hd
 
 
+def _radius(H: Hierarchy, rows: np.ndarray) -> np.ndarray:
+    """(k,) distance from each element's centre to its farthest corner."""
+    return np.sqrt(((H.tri[rows] - H.centre[rows][:, None]) ** 2).sum(2).max(1))
+
+
 def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray,
                       nx: np.ndarray, y: np.ndarray, traced: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:
@@ -318,15 +393,23 @@ def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray
     Returns (vis (k,K) in {0, 1}, front (k,) how many source points lie in front of the
     receiver point's plane). The visibility of a pair is ``sum(vis) / front``: source points
     behind the receiver's plane (clipped away by the form factor) are not traced and do
-    not dilute it. A source point inside a closed object is blocked by it, and the
-    element's radiosity is spread over its exposed part only (Hierarchy.exposure, from
-    its own probe rays), so the two agree."""
+    not dilute it. A source point inside a closed object radiates nothing: the element's
+    radiosity is spread over its exposed part only (Hierarchy.exposure, from its own
+    probe rays). Seen from outside, the object blocks it; seen from a receiver point
+    inside the same object (a desk leg's faces inside its top), it is not, so a visible
+    point of a source partly inside a closed object is probed too (a ray along its
+    normal, as :meth:`Hierarchy.probe_exposure`) and counts as hidden when inside. Without
+    this a small element that saw such a source passed on up to 40 times its radiosity
+    and an office cluster's solve diverged (residual 0.3 after 100 iterations)."""
     in_front = np.matmul(y - x, nx[:, :, None])[..., 0] > 0   # einsum is 3x slower
     go = traced & in_front
     vis = np.zeros(x.shape[:2])
     rows, cols = np.nonzero(go)
-    vis[rows, cols] = occ.segments_visible(x[rows, cols], y[rows, cols], nx[rows],
-                                           H.normal[q[rows]])
+    nq = H.normal[q[rows]]
+    seen = occ.segments_visible(x[rows, cols], y[rows, cols], nx[rows], nq) > 0
+    check = np.flatnonzero(seen & (H.exposed_fraction(q[rows]) < 1.0))
+    seen[check] = ~occ.inside(y[rows[check], cols[check]], nq[check], nq[check])
+    vis[rows, cols] = seen
     return vis, np.maximum(in_front.sum(1), 1)
 
 

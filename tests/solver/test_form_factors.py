@@ -89,11 +89,11 @@ def test_clipped_point_to_triangle_against_brute_force():
 
 def test_dim_links_take_fewer_samples():
     """A link bringing its receiver a small part of the BF threshold gets samples in
-    proportion (at least one), a bright one all of them -- between wholly exposed, probed
-    elements only (a partly enclosed source radiates B / e, which would amplify a
-    receiver's single ray 1 / e); the refinement marks a dim link's
-    visibility unknown (NaN: one ray cannot say its source is wholly visible), so the
-    leaves' gather traces it instead of trusting that ray."""
+    proportion (at least one), a bright one all of them -- between wholly exposed elements
+    only (a partly enclosed source radiates B / e, which would amplify a receiver's single
+    ray 1 / e); the refinement marks a dim link's visibility unknown (NaN: one ray cannot
+    say its source is wholly visible), so the leaves' gather traces it instead of trusting
+    that ray."""
     from solver.hierarchy import Hierarchy
     from solver.refine import FULL, NEAR_FACTOR, Refiner
     from solver.visibility import Occluders
@@ -110,12 +110,88 @@ def test_dim_links_take_fewer_samples():
     p, q = np.array([0, 0, 0, 1]), np.array([2, 3, 2, 3])
     light = np.array([1e-3, 0.25, 1.0, 5.0])      # x eps
     full = 8 * NEAR_FACTOR                         # the squares are near each other
-    # receivers not probed yet (they might lie partly inside a closed object): all samples
+    # receivers or sources half inside a closed object (as probed): all samples
+    H.set_exposure(np.r_[p, q], np.full(8, 8), 16)
     _, _, K = ref.link_form_factors(p, q, np.full(4, FULL), light)
     assert K.tolist() == [full] * 4
-    H.probe_exposure(np.r_[p, q], occ, np.random.default_rng(1))   # wholly exposed
+    H.set_exposure(q, np.full(4, 16), 16)
+    _, _, K = ref.link_form_factors(p, q, np.full(4, FULL), light)
+    assert K.tolist() == [full] * 4
+    H.set_exposure(np.r_[p, q], np.full(8, 16), 16)   # wholly exposed
     rays0 = occ.rays
     F, Fu, K = ref.link_form_factors(p, q, np.full(4, FULL), light)
     assert K.tolist() == [1, full // 4, full, full]
     assert occ.rays - rays0 == K.sum()             # one ray per sample
     assert np.allclose(F, Fu) and (Fu > 0).all()   # nothing occludes: V = 1
+
+
+def test_negligible_links_play_roulette_and_keep_their_light(monkeypatch):
+    """Pairs bringing their receiver less than ROULETTE x eps survive with a probability
+    in proportion to their light and carry its inverse: far fewer links, the same light
+    in expectation (against the same refinement without the roulette). A dim source that
+    would pass on a large part of its radiosity (gain rho F above MAX_GAIN) is always
+    linked, with weight 1, so no survivor can make the iteration feed back."""
+    import solver.refine as refine
+    from solver.hierarchy import Hierarchy
+    from solver.visibility import Occluders
+
+    recv = grid(1, (0, 0, 0), (1, 0, 0), (0, 1, 0))                 # faces +z
+    dim = grid(45, (-1.5, -1.5, 5), (0, 4, 0), (4, 0, 0))          # 4,050 far, facing -z
+    close = grid(1, (0.2, 0.2, 1.2), (0, 0.6, 0), (0.6, 0, 0))     # F ~ 0.04 from recv
+    tri = np.concatenate([recv, dim, close])
+    n = len(tri)
+    Le = np.zeros((n, 3))
+    Le[2:2 + len(dim)] = 62.0 / np.pi      # B 62: each far pair brings ~0.1 x ROULETTE x eps
+    Le[2 + len(dim):] = 1e-3 / np.pi       # dim, but its gain 0.9 F is over MAX_GAIN
+    rho = np.full((n, 3), 0.5)
+    rho[:2] = 0.9
+    p = np.repeat([0, 1], n - 2)
+    q = np.tile(np.arange(2, n), 2)
+
+    def links(roulette):
+        monkeypatch.setattr(refine, "ROULETTE", roulette)
+        H = Hierarchy(tri, rho, np.pi * Le, np.ones(n))
+        ref = refine.Refiner(H, Occluders(tri[:1] + 100.0), np.random.default_rng(3), eps=1.0,
+                             min_area=1e-6, plane_tol=1e-9, shadow_rays=8, light_samples=4,
+                             tick=lambda *a: None)
+        ref.refine_pairs(p, q)
+        return ref.links
+
+    every, some = links(0.0), links(1.0 / 32)
+    assert len(every) == len(p) and (every.W == 1).all()
+    assert len(some) < 0.2 * len(p) and (some.W >= 1).all()
+    far = lambda L: L.src < 2 + len(dim)
+    for r in (0, 1):   # each receiver's light from the far sources, within 3 sigma (~4 %)
+        a = every.F[(every.recv == r) & far(every)].sum()
+        b = some.F[(some.recv == r) & far(some)].sum()
+        assert abs(b / a - 1) < 0.12, (r, b / a)
+    near = some.src >= 2 + len(dim)
+    assert near.sum() == 4 and (some.W[near] == 1).all()
+
+
+def test_a_source_point_inside_a_closed_object_radiates_nothing():
+    """Two squares facing each other inside a closed cube see each other unblocked; once
+    the source is known to lie partly inside a closed object (its exposure probe), its
+    points that are inside count as hidden, so the link carries nothing: light inside a
+    closed object does not exist (the source's radiosity is its exposed part's)."""
+    from solver.hierarchy import Hierarchy
+    from solver.refine import FULL, Refiner
+    from solver.visibility import Occluders
+
+    cube = np.concatenate([
+        grid(1, (-1, -1, 1), (2, 0, 0), (0, 2, 0)), grid(1, (-1, -1, -1), (0, 2, 0), (2, 0, 0)),
+        grid(1, (1, -1, -1), (0, 2, 0), (0, 0, 2)), grid(1, (-1, -1, -1), (0, 0, 2), (0, 2, 0)),
+        grid(1, (-1, 1, -1), (0, 0, 2), (2, 0, 0)), grid(1, (-1, -1, -1), (2, 0, 0), (0, 0, 2))])
+    recv = grid(1, (-0.25, -0.25, -0.5), (0.5, 0, 0), (0, 0.5, 0))    # faces +z
+    emit = grid(1, (-0.25, -0.25, 0.5), (0, 0.5, 0), (0.5, 0, 0))     # faces -z
+    tri = np.concatenate([recv, emit])
+    H = Hierarchy(tri, np.full((4, 3), 0.5), np.zeros((4, 3)), np.ones(4))
+    ref = Refiner(H, Occluders(cube), np.random.default_rng(0), eps=1.0, min_area=1e-6,
+                  plane_tol=1e-9, shadow_rays=8, light_samples=4, tick=lambda *a: None)
+    p, q = np.array([0, 1]), np.array([2, 3])
+    H.set_exposure(np.r_[p, q], np.full(4, 16), 16)     # taken for wholly exposed
+    F, Fu, _ = ref.link_form_factors(p, q, np.full(2, FULL))
+    assert (Fu > 0.02).all() and np.allclose(F, Fu)
+    H.set_exposure(q, np.full(2, 8), 16)                 # the source half inside
+    F, Fu, _ = ref.link_form_factors(p, q, np.full(2, FULL))
+    assert (Fu > 0.02).all() and (F == 0).all()
