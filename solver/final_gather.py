@@ -23,8 +23,8 @@ from .form_factors import point_to_clipped_triangle
 from .geometry import child_bary, sample_in_front
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
-from .parallel import batch_rng, ordered_map
-from .refine import Links, ray_counts, sample_visibility
+from .parallel import batch_rng, keyed_uniform, ordered_map
+from .refine import ROULETTE, Links, ray_counts, sample_visibility
 from .scene import AREA, Lights
 from .visibility import Occluders
 
@@ -153,9 +153,17 @@ class FinalGather:
             # contact, and the links it stands for would not have descended)
             light = f * exposed_max[q]
             W = self.W[pl]
+            # a pair bringing the point less than ROULETTE x bright plays the links'
+            # Russian roulette: it survives in proportion to its light, and its form
+            # factor carries the inverse (such pairs never descend: descend >= 1)
+            prob = np.minimum(1.0, light * W / (ROULETTE * self.bright))
+            u = keyed_uniform(pp * len(self.src) + pl, self.seed)
+            live = np.flatnonzero((prob >= 1.0) | (u < prob))
+            pp, q, f, pl, light, W = pp[live], q[live], f[live], pl[live], light[live], W[live]
+            f = f / prob[live]
             emitter = emits[q] & (f * W * B_max[q] > self.bright)
             budget = np.where(emitter, float(K * EMITTER_RAYS),
-                              K * np.minimum(1.0, light * W / (DIM_PAIR * self.bright)))
+                              K * np.minimum(1.0, f * W * exposed_max[q] / (DIM_PAIR * self.bright)))
             if np.isfinite(descend):
                 pp, q, f, pl, budget = self._descend(x, n, pp, q, f, pl, budget, light,
                                                      descend * self.bright)

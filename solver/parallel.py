@@ -58,6 +58,20 @@ def batch_rng(seed: int, stream: int, index: int) -> np.random.Generator:
     return np.random.default_rng((int(seed), int(stream), int(index)))
 
 
+def keyed_uniform(keys: np.ndarray, seed: int) -> np.ndarray:
+    """(k,) uniform numbers in [0, 1), one per integer key, a function of (key, seed) only
+    (splitmix64): a draw that must not depend on what else a batch holds (the final
+    gather's roulette per (point, link): a vertex on an element boundary that falls in
+    the neighbouring leaf at another scene scale changes its own pairs only)."""
+    with np.errstate(over="ignore"):
+        z = ((keys.astype(np.uint64) + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
+             + np.uint64(int(seed) & (2 ** 63 - 1)))
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)).astype(np.float64) * 2.0 ** -53
+
+
 def ordered_map(fn, items, threads: int, poll=None, occ=None):
     """Yield ``fn(item)`` for each item, in order, computed on up to ``threads`` workers:
     forked processes where the platform forks (:func:`forked_imap`; ``occ``, the

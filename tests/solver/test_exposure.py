@@ -63,13 +63,15 @@ def test_a_near_point_gathers_from_the_source_elements_children():
     n = np.array([1.0, 0, 0])
     xi = x + 1e-4 * (H.centre[1] - x)       # the gather's point moves a hair to its centre
     got = {}
-    for bright in (1e-6, 1e9):              # descend where F B exceeds it, or never
-        g = FinalGather(H, links, Lights.empty(), occ, rays=4, light_samples=1, seed=0,
-                        bright=bright)
-        got[bright] = g.irradiance(np.array([1]), bary)[0, 0] / np.pi
+    g = FinalGather(H, links, Lights.empty(), occ, rays=4, light_samples=1, seed=0, bright=1e-6)
+    for descend in (1.0, np.inf):          # descend where F B exceeds bright, or never
+        out = []
+        g.transfer(np.array([1]), bary, lambda pp, q, fv: out.append(fv @ H.exposed_B(q)[:, 0]),
+                   descend=descend)
+        got[descend] = sum(out) / np.pi
     by_child = sum(point_to_polygon(xi, n, H.tri[c]) * b for c, b in zip(kids, Bk)) / np.pi
     by_mean = point_to_polygon(xi, n, H.tri[0]) * Bk.mean() / np.pi
-    np.testing.assert_allclose(got[1e-6], by_child, rtol=1e-6)
-    np.testing.assert_allclose(got[1e9], by_mean, rtol=1e-6)
+    np.testing.assert_allclose(got[1.0], by_child, rtol=1e-6)
+    np.testing.assert_allclose(got[np.inf], by_mean, rtol=1e-6)
     # the child at the point's foot is not the mean: the parent's average is far off
     assert abs(by_child / by_mean - 1) > 0.1

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from solver import Lights, SolverScene, SolverSettings, solve
+from solver.visibility import Occluders
 
 from solver_scenes import grid, parallel_rectangles, perpendicular_rectangles
 
@@ -195,3 +196,44 @@ def test_a_source_point_inside_a_closed_object_radiates_nothing():
     H.set_exposure(q, np.full(2, 8), 16)                 # the source half inside
     F, Fu, _ = ref.link_form_factors(p, q, np.full(2, FULL))
     assert (Fu > 0.02).all() and (F == 0).all()
+
+
+def test_the_final_gathers_negligible_pairs_play_roulette_and_keep_their_light():
+    """A point that sees 4,050 far sources, each bringing it a small part of the BF
+    threshold: most pairs are dropped before their shadow rays, the survivors carry the
+    inverse of their probability, and the point's irradiance is the sum of the exact form
+    factors times the radiosities within the roulette's noise (1.9 % here; 3 sigma).
+    The draws are a function of (point, link) only, so two calls agree."""
+    from solver.final_gather import FinalGather
+    from solver.form_factors import point_to_clipped_triangle
+    from solver.hierarchy import Hierarchy
+    from solver.refine import Links
+
+    recv = grid(1, (0, 0, 0), (1, 0, 0), (0, 1, 0))                 # faces +z
+    dim = grid(45, (-1.5, -1.5, 5), (0, 4, 0), (4, 0, 0))          # facing -z
+    tri = np.concatenate([recv, dim])
+    n = len(tri)
+    H = Hierarchy(tri, np.full((n, 3), 0.5), np.zeros((n, 3)), np.ones(n))
+    H.B[2:] = 300.0
+    m = len(dim)
+    links = Links(recv=np.zeros(m, np.int64), src=np.arange(2, n), F=np.zeros(m),
+                  kernel=np.zeros(m), V=np.ones(m))
+    occ = Occluders(tri[:1] + 100.0)                          # traced, never hit
+    bary = np.array([[0.6, 0.2, 0.2]])
+    g = FinalGather(H, links, Lights.empty(), occ, rays=4, light_samples=1, seed=0,
+                    bright=1.0)
+    traced = []
+    E = lambda: g.transfer(np.array([0]), bary, lambda pp, q, fv: traced.append(  # noqa: E731
+        (len(q), float(fv @ H.B[q, 0]))))
+    E()
+    x = (bary @ tri[0])[0]
+    x = (x + 1e-4 * (H.centre[0] - x))[None, None]    # the gather's point, a hair inwards
+    f = point_to_clipped_triangle(np.repeat(x, m, 0), np.tile([[0, 0, 1.0]], (m, 1)),
+                                  tri[2:], H.normal[2:])[:, 0]
+    exact = float(f @ H.B[2:, 0])
+    assert (f * 300.0 < 1.0 / 32).all()                      # every pair plays
+    kept, got = traced[0]
+    assert kept < 0.6 * m
+    assert abs(got / exact - 1) < 0.06, got / exact
+    E()
+    assert traced[1] == traced[0]
