@@ -180,9 +180,9 @@ class FinalGather:
                     continue
                 y = sample_in_front(x[pp[lit]], n[pp[lit]], H.tri[q[lit]], int(r), rng)
                 xa = np.repeat(x[pp[lit]][:, None], r, 1)
-                v, front = sample_visibility(H, self.occ, q[lit], xa, n[pp[lit]], y,
+                v, ahead = sample_visibility(H, self.occ, q[lit], xa, n[pp[lit]], y,
                                              np.ones(y.shape[:2], bool))
-                vis[lit] = v.sum(1) / front
+                vis[lit] = v.sum(1) / np.maximum(ahead.sum(1), 1)
             return pp, q, f * vis * self.W[pl]
 
         def poll(i):

@@ -326,8 +326,15 @@ class Refiner:
             f[full] = point_to_triangle(x[full], H.normal[pi_[full]], H.tri[qi[full]]) / K
             f[~full] = point_to_clipped_triangle(x[~full], H.normal[pi_[~full]],
                                                  H.tri[qi[~full]], H.normal[qi[~full]]) / K
-            vis, front = sample_visibility(H, self.occ, qi, x, H.normal[pi_], y, f > 0)
-            return i, (f * vis).sum(1) * K / front, f.sum(1)
+            vis, ahead = sample_visibility(H, self.occ, qi, x, H.normal[pi_], y, f > 0)
+            # a sample whose source point lies behind its receiver point's plane says
+            # nothing of that point's visibility: it takes the mean of the samples ahead
+            # (counting only those -- the point's form factor with the visibility of
+            # the points ahead of it -- made a receiver straddling the source's plane
+            # take the form factor of its few points ahead, up to K times its mean: gains
+            # of 2 and an office cluster's solve at the iteration cap)
+            v_ahead = vis.sum(1) / np.maximum(ahead.sum(1), 1)
+            return i, (f * vis).sum(1) + (f * ~ahead).sum(1) * v_ahead, f.sum(1)
 
         for i, Fi, Fui in ordered_map(piece, zip(jobs, seeds), self.threads, occ=self.occ):
             F[i], Fu[i] = Fi, Fui
@@ -390,10 +397,10 @@ def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray
 
     q (k,) source rows; x, y (k,K,3) receiver and source points; nx (k,3) receiver normals;
     traced (k,K) which samples to trace (the others count as not visible).
-    Returns (vis (k,K) in {0, 1}, front (k,) how many source points lie in front of the
-    receiver point's plane). The visibility of a pair is ``sum(vis) / front``: source points
-    behind the receiver's plane (clipped away by the form factor) are not traced and do
-    not dilute it. A source point inside a closed object radiates nothing: the element's
+    Returns (vis (k,K) in {0, 1}, ahead (k,K): the source point lies in front of the
+    receiver point's plane). The visibility of a pair is ``sum(vis) / sum(ahead)``: source
+    points behind the receiver's plane (clipped away by the form factor) are not traced
+    and do not dilute it. A source point inside a closed object radiates nothing: the element's
     radiosity is spread over its exposed part only (Hierarchy.exposure, from its own
     probe rays). Seen from outside, the object blocks it; seen from a receiver point
     inside the same object (a desk leg's faces inside its top), it is not, so a visible
@@ -410,7 +417,7 @@ def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray
     check = np.flatnonzero(seen & (H.exposed_fraction(q[rows]) < 1.0))
     seen[check] = ~occ.inside(y[rows[check], cols[check]], nq[check], nq[check])
     vis[rows, cols] = seen
-    return vis, np.maximum(in_front.sum(1), 1)
+    return vis, in_front
 
 
 class Cancellation:

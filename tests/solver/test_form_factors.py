@@ -237,3 +237,26 @@ def test_the_final_gathers_negligible_pairs_play_roulette_and_keep_their_light()
     assert abs(got / exact - 1) < 0.06, got / exact
     E()
     assert traced[1] == traced[0]
+
+
+def test_a_source_straddling_the_receivers_plane_keeps_its_mean_form_factor():
+    """A wall that reaches below a floor's plane (PARTIAL): the samples whose wall point
+    lies below the floor take the visibility of those above, so with nothing in the way
+    the link's form factor is its unoccluded one (counting only the samples above made
+    it the mean of their few receiver points', up to K times off)."""
+    from solver.form_factors import PARTIAL
+    from solver.hierarchy import Hierarchy
+    from solver.refine import Refiner
+
+    floor = grid(1, (0, 0, 0), (0.4, 0, 0), (0, 1, 0))                # faces +z
+    wall = grid(1, (0.5, 0, -0.5), (0, 0, 1), (0, 1, 0))             # x = 0.5, faces -x
+    assert (np.cross(wall[:, 1] - wall[:, 0], wall[:, 2] - wall[:, 0])[:, 0] < 0).all()
+    tri = np.concatenate([floor, wall])
+    H = Hierarchy(tri, np.full((4, 3), 0.5), np.zeros((4, 3)), np.ones(4))
+    ref = Refiner(H, Occluders(tri[:1] + 100.0), np.random.default_rng(0), eps=1.0,
+                  min_area=1e-6, plane_tol=1e-9, shadow_rays=8, light_samples=4,
+                  tick=lambda *a: None)
+    p, q = np.array([0, 0, 1, 1]), np.array([2, 3, 2, 3])
+    F, Fu, K = ref.link_form_factors(p, q, np.full(4, PARTIAL))
+    assert (Fu > 0).all() and (K >= 8).all()
+    np.testing.assert_allclose(F, Fu, rtol=1e-12)
