@@ -85,9 +85,10 @@ class FinalGather:
                  link_visibility=False, descend=1.0) -> np.ndarray:
         """The final gather as weights, independent of the radiosities. For points (root
         rows (k,), barycentrics (k,3)) calls ``sink(point (m,), source element (m,), F V
-        (m,))`` batch by batch -- F the exact form factor from the point times the link's roulette
-        weight (:meth:`refine.Refiner.roulette`), V the visibility its shadow rays found; the irradiance is ``sum F V B[source] / exposure[source]``
-        per point -- and returns the direct irradiance (k,3) from the analytic lights.
+        (m,))`` batch by batch -- F the exact form factor from the point times the link's
+        roulette weight (:meth:`refine.Refiner.roulette`), V the visibility its shadow rays
+        found; the irradiance is ``sum F V B[source] / exposure[source]`` per point -- and
+        returns the direct irradiance (k,3) from the analytic lights.
         ``link_visibility``: where a link's own rays found its source wholly visible or
         wholly hidden, take that instead of tracing (for the leaves' gather inside the
         solve, not for output points, whose shadows must be sharp); a bool, or one per
@@ -147,15 +148,14 @@ class FinalGather:
             # most K: a pair's shadow noise is (its light)^2 V (1 - V) / rays, so this keeps
             # every dim pair's share of the noise under the bright ones' (DRAFT Cornell:
             # 5.9 -> 3.5 M rays, the same 5.5 % RMS; MEDIUM the same 3.5 %)
-            # A roulette survivor (refine.Refiner.roulette) gets the rays of the light it
-            # stands for, W times its own, but descends as the link would without the
-            # roulette: on its own light (descending changes the estimate near a
-            # contact, and the links it stands for would not have descended)
+            # A pair bringing the point less than ROULETTE x bright plays the links'
+            # Russian roulette: it survives in proportion to its light, and its form
+            # factor carries the inverse (such pairs never descend: descend >= 1). A
+            # survivor -- of either roulette -- gets the rays of the light it stands for,
+            # but descends as the pair would without them: on its own light (descending
+            # changes the estimate near a contact; the pairs it stands for would not)
             light = f * exposed_max[q]
             W = self.W[pl]
-            # a pair bringing the point less than ROULETTE x bright plays the links'
-            # Russian roulette: it survives in proportion to its light, and its form
-            # factor carries the inverse (such pairs never descend: descend >= 1)
             prob = np.minimum(1.0, light * W / (ROULETTE * self.bright))
             u = keyed_uniform(pp * len(self.src) + pl, self.seed)
             live = np.flatnonzero((prob >= 1.0) | (u < prob))
@@ -163,7 +163,8 @@ class FinalGather:
             f = f / prob[live]
             emitter = emits[q] & (f * W * B_max[q] > self.bright)
             budget = np.where(emitter, float(K * EMITTER_RAYS),
-                              K * np.minimum(1.0, f * W * exposed_max[q] / (DIM_PAIR * self.bright)))
+                              K * np.minimum(1.0, f * W * exposed_max[q]
+                                             / (DIM_PAIR * self.bright)))
             if np.isfinite(descend):
                 pp, q, f, pl, budget = self._descend(x, n, pp, q, f, pl, budget, light,
                                                      descend * self.bright)

@@ -42,6 +42,11 @@ def normals_areas(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return n, 0.5 * two_a
 
 
+def radii(tri: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """(m,) distance from each centre (m,3) to the farthest corner of its triangle (m,3,3)."""
+    return np.linalg.norm(tri - centre[:, None], axis=2).max(1)
+
+
 def subdivide(tri: np.ndarray) -> np.ndarray:
     """4-way midpoint subdivision (thesis Figure 3.4), keeping the winding.
 

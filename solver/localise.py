@@ -92,7 +92,7 @@ from .cluster import environment_mask, overlap_pairs
 from .detach import detach as cut
 from .errors import Cancelled, SolverError
 from .footprint import footprint_on_plane, light_vertices
-from .geometry import normals_areas, subdivide
+from .geometry import normals_areas, radii, subdivide
 from . import lod
 from .lights import intensity, radiance, shape_area, sun_irradiance
 from .scene import CLUSTER, ENVIRONMENT, SUN, Lights, SolverScene
@@ -563,7 +563,7 @@ def _radius_and_distance(tri: np.ndarray, c: np.ndarray, box_min: np.ndarray,
                          box_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(m,) radii of triangles tri (m,3,3) about their centres c (m,3), and (m,) the
     centres' distances from the box [box_min, box_max] (0 inside)."""
-    r = np.linalg.norm(tri - c[:, None], axis=2).max(1)
+    r = radii(tri, c)
     d = np.linalg.norm(np.maximum(np.maximum(box_min - c, c - box_max), 0.0), axis=1)
     return r, d
 

@@ -35,7 +35,7 @@ import numpy as np
 from .errors import Cancelled
 from .form_factors import (FULL, NONE, PARTIAL, facing, point_to_clipped_triangle,
                            point_to_triangle)
-from .geometry import points_at, sample_bary, sample_bary_pairs
+from .geometry import points_at, radii, sample_bary, sample_bary_pairs
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
 from .parallel import ordered_map
@@ -193,9 +193,9 @@ class Refiner:
 
         # the pairs the oracle accepts, less the negligible ones the roulette drops
         oi = np.flatnonzero(ok)
-        light = (wb * F4.mean(1))[oi]
-        W = self.roulette(p[oi], q[oi], code[oi], light,
-                          (H.rho[p].max(1) * F4.mean(1))[oi])
+        Fm = F4.mean(1)[oi]
+        light = wb[oi] * Fm
+        W = self.roulette(p[oi], q[oi], code[oi], light, H.rho[p[oi]].max(1) * Fm)
         dropped, live = oi[W == 0], W > 0
         oi, light, W = oi[live], light[live], W[live]
         # shadow rays for the others
@@ -265,7 +265,8 @@ class Refiner:
         # factor (FAR / (FAR - 1))^2 of the mean, so a survivor's weight cannot make one
         # output point's value spike (a floor's root reaching to a chair's wheel)
         r = np.sqrt(((H.centre[q[c]] - H.centre[p[c]]) ** 2).sum(1))
-        c = c[r >= ROULETTE_FAR * (_radius(H, p[c]) + _radius(H, q[c]))]
+        c = c[r >= ROULETTE_FAR * (radii(H.tri[p[c]], H.centre[p[c]])
+                                   + radii(H.tri[q[c]], H.centre[q[c]]))]
         # what a source partly inside a closed object passes on, probed here (the oracle
         # took it for wholly exposed)
         e0 = np.maximum(H.exposed_fraction(q[c]), H.MIN_EXPOSURE)
@@ -385,11 +386,6 @@ class Refiner:
         return Hd
 
 
-def _radius(H: Hierarchy, rows: np.ndarray) -> np.ndarray:
-    """(k,) distance from each element's centre to its farthest corner."""
-    return np.sqrt(((H.tri[rows] - H.centre[rows][:, None]) ** 2).sum(2).max(1))
-
-
 def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray,
                       nx: np.ndarray, y: np.ndarray, traced: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:
@@ -400,14 +396,16 @@ def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray
     Returns (vis (k,K) in {0, 1}, ahead (k,K): the source point lies in front of the
     receiver point's plane). The visibility of a pair is ``sum(vis) / sum(ahead)``: source
     points behind the receiver's plane (clipped away by the form factor) are not traced
-    and do not dilute it. A source point inside a closed object radiates nothing: the element's
-    radiosity is spread over its exposed part only (Hierarchy.exposure, from its own
-    probe rays). Seen from outside, the object blocks it; seen from a receiver point
-    inside the same object (a desk leg's faces inside its top), it is not, so a visible
-    point of a source partly inside a closed object is probed too (a ray along its
-    normal, as :meth:`Hierarchy.probe_exposure`) and counts as hidden when inside. Without
-    this a small element that saw such a source passed on up to 40 times its radiosity
-    and an office cluster's solve diverged (residual 0.3 after 100 iterations)."""
+    and do not dilute it.
+
+    A source point inside a closed object radiates nothing: the element's radiosity is
+    spread over its exposed part only (Hierarchy.exposure, from its own probe rays).
+    Seen from outside, the object blocks it; seen from a receiver point inside the same
+    object (a desk leg's faces inside its top), it is not. So a visible point of a
+    source partly inside a closed object is probed too (a ray along its normal, as
+    :meth:`Hierarchy.probe_exposure`) and counts as hidden when inside. Without this a
+    small element that saw such a source passed on up to 40 times its radiosity and an
+    office cluster's solve diverged (residual 0.3 after 100 iterations)."""
     in_front = np.matmul(y - x, nx[:, :, None])[..., 0] > 0   # einsum is 3x slower
     go = traced & in_front
     vis = np.zeros(x.shape[:2])
