@@ -294,7 +294,9 @@ def footprint_on_plane(box_min, box_max, points, directions, origin, normal,
                 T = TRUNCATION_MARGIN * r / np.cos(0.5 * span)
                 poly = convex_hull_2d(np.concatenate([F, F + T * e[0], F + T * e[1]]))
     if clip is not None:
-        poly = clip_convex(poly, clip)
+        # the cut can leave a vertex on (within rounding of) a clip edge: the hull drops it
+        # (on one machine's numpy a -1e-16 turn made the footprint not strictly convex)
+        poly = convex_hull_2d(clip_convex(poly, clip))
     if len(poly) < 3 or polygon_area(poly) <= MIN_AREA * radius * radius:
         return None
     return o + poly @ basis.T

@@ -5,7 +5,8 @@ energy leaving p that reaches q), so that p gathers irradiance ``H_p = sum_q F_p
 
 - :func:`facing` classifies pairs by the signed distances of each triangle's corners to the
   other's plane: NONE (no transfer possible), FULL, or PARTIAL (one straddles the other's
-  plane — thesis §3.3 and Figure 3.6, where the centre-to-centre estimate goes wrong).
+  plane — thesis §3.3 and Figure 3.6, where the centre-to-centre estimate goes wrong);
+  :func:`facing_grid` does it for every pair of two sets (a refinement's first wavefront).
 - :func:`point_to_triangle` is the exact unoccluded form factor from a differential area to a
   triangle wholly in front of it (Lambert's contour integral). It replaces the thesis's
   point-to-disk estimate (Eq. 2.34, ``A cos1 cos2 / (pi r^2 + A)``) everywhere — in the
@@ -26,8 +27,43 @@ NONE, FULL, PARTIAL = 0, 1, 2
 def facing(tri_p, n_p, c_p, tri_q, n_q, c_q, tol) -> np.ndarray:
     """(k,) codes NONE / FULL / PARTIAL for pairs of triangles (k,3,3) with unit normals
     (k,3) and centres (k,3); tol is the plane thickness (scale-aware)."""
-    dq = _heights(tri_q, n_p, c_p)   # source corners vs p's plane
-    dp = _heights(tri_p, n_q, c_q)   # receiver corners vs q's plane
+    return _classify(_heights(tri_q, n_p, c_p),   # source corners vs p's plane
+                     _heights(tri_p, n_q, c_q),   # receiver corners vs q's plane
+                     tol)
+
+
+def facing_grid(tri_p, n_p, c_p, tri_q, n_q, c_q, tol, block: int = 1 << 20
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`facing` for every pair of a set of receivers (a,3,3) and of sources (b,3,3):
+    (i, j, code) of the pairs that are not NONE, receiver-major (as
+    ``np.repeat(range(a), b), np.tile(range(b), a)``).
+
+    The corner heights of a block of receivers against all sources are one matrix
+    product, so the pairs facing away (80 % of an office cluster's root pairs) cost no
+    per-pair gathers: on a 4-office floor's solves 9.7 M root pairs, of which 1.9 M face."""
+    a, b = len(tri_p), len(tri_q)
+    off_p, off_q = (c_p * n_p).sum(1), (c_q * n_q).sum(1)
+    flat_q = tri_q.reshape(-1, 3)
+    rows = max(1, block // max(3 * b, 1))
+    out_i, out_j, out_c = [], [], []
+    for s in range(0, a, rows):
+        e = min(a, s + rows)
+        dq = (n_p[s:e] @ flat_q.T).reshape(e - s, b, 3) - off_p[s:e, None, None]
+        dp = (tri_p[s:e].reshape(-1, 3) @ n_q.T).reshape(e - s, 3, b).transpose(0, 2, 1)
+        dp = dp - off_q[None, :, None]
+        code = _classify(dq.reshape(-1, 3), dp.reshape(-1, 3), tol)
+        k = np.flatnonzero(code != NONE)
+        out_i.append(s + k // b)
+        out_j.append(k % b)
+        out_c.append(code[k])
+    if not out_i:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_c)
+
+
+def _classify(dq: np.ndarray, dp: np.ndarray, tol: float) -> np.ndarray:
+    """Codes from the (k,3) heights of the source's corners over the receiver's plane
+    (dq) and of the receiver's over the source's (dp)."""
     # column by column: max / min over an axis of length 3 are 5x slower
     q_front = (dq[:, 0] > tol) | (dq[:, 1] > tol) | (dq[:, 2] > tol)
     p_front = (dp[:, 0] > tol) | (dp[:, 1] > tol) | (dp[:, 2] > tol)

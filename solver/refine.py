@@ -33,8 +33,8 @@ from typing import Callable
 import numpy as np
 
 from .errors import Cancelled
-from .form_factors import (FULL, NONE, PARTIAL, facing, point_to_clipped_triangle,
-                           point_to_triangle)
+from .form_factors import (FULL, NONE, PARTIAL, facing, facing_grid,
+                           point_to_clipped_triangle, point_to_triangle)
 from .geometry import points_at, radii, sample_bary, sample_bary_pairs
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
@@ -118,16 +118,36 @@ class Refiner:
     threads: int = 1                # worker threads for shadow-ray batches (solver.parallel)
 
     # -- patch to patch ------------------------------------------------------------------
-    def refine_pairs(self, p: np.ndarray, q: np.ndarray) -> None:
-        """Refine candidate pairs to links (appended to self.links)."""
+    def refine_pairs(self, p: np.ndarray, q: np.ndarray, code: np.ndarray | None = None
+                     ) -> None:
+        """Refine candidate pairs to links (appended to self.links); ``code``: their
+        :func:`facing` codes when known (:meth:`root_pairs`)."""
         while len(p):
             self.tick("link")
             nxt_p, nxt_q = [], []
             for s in range(0, len(p), CHUNK):
-                a, b = self._step(p[s:s + CHUNK], q[s:s + CHUNK])
+                a, b = self._step(p[s:s + CHUNK], q[s:s + CHUNK],
+                                  None if code is None else code[s:s + CHUNK])
                 nxt_p.append(a)
                 nxt_q.append(b)
-            p, q = np.concatenate(nxt_p), np.concatenate(nxt_q)
+            p, q, code = np.concatenate(nxt_p), np.concatenate(nxt_q), None
+
+    def facing(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """(k,) :func:`facing` codes of the pairs."""
+        H = self.H
+        return facing(H.tri[p], H.normal[p], H.centre[p], H.tri[q], H.normal[q], H.centre[q],
+                      self.plane_tol)
+
+    def root_pairs(self, recv: np.ndarray, src: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The pairs (p, q, facing code) of every receiver row with every source row that
+        face each other, receiver-major, for :meth:`refine_pairs`."""
+        H = self.H
+        i, j, code = facing_grid(H.tri[recv], H.normal[recv], H.centre[recv], H.tri[src],
+                                 H.normal[src], H.centre[src], self.plane_tol)
+        p, q = recv[i], src[j]
+        keep = p != q
+        return p[keep], q[keep], code[keep]
 
     def memory_estimate(self) -> int:
         """Bytes the refinement holds: elements, links and the current batch's rays."""
@@ -152,10 +172,11 @@ class Refiner:
         contact = H.probed[rows] & (e > 0.0) & (e < 1.0)
         return H.area[rows] <= self.min_area * np.where(contact, 0.25 ** CONTACT_LEVELS, 1.0)
 
-    def _step(self, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _step(self, p: np.ndarray, q: np.ndarray, code: np.ndarray | None
+              ) -> tuple[np.ndarray, np.ndarray]:
         H = self.H
-        code = facing(H.tri[p], H.normal[p], H.centre[p], H.tri[q], H.normal[q], H.centre[q],
-                      self.plane_tol)
+        if code is None:
+            code = self.facing(p, q)
         keep = (code != NONE) & (p != q)
         p, q, code = p[keep], q[keep], code[keep]
         if len(p) == 0:

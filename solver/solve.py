@@ -418,8 +418,7 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
     linked_src = np.zeros(nr, bool)
     linked_src[emit_roots] = True
     tick("link", 0.0, "linking emitters")
-    p, q = np.repeat(recv_roots, len(emit_roots)), np.tile(emit_roots, len(recv_roots))
-    ref.refine_pairs(p, q)
+    ref.refine_pairs(*ref.root_pairs(recv_roots, emit_roots))
     Hd_elems = np.zeros((H.n, 3))
     if len(analytic):
         pl = np.repeat(recv_roots, len(analytic))
@@ -452,9 +451,9 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
         if len(p) == 0 and len(new_src) == 0:
             break
         linked_src[new_src] = True
-        p = np.concatenate([p, np.repeat(recv_roots, len(new_src))])
-        q = np.concatenate([q, np.tile(new_src, len(recv_roots))])
-        ref.refine_pairs(p, q)
+        p2, q2, code2 = ref.root_pairs(recv_roots, new_src)
+        ref.refine_pairs(np.concatenate([p, p2]), np.concatenate([q, q2]),
+                         np.concatenate([ref.facing(p, q), code2]))
         clock.lap("link")
         Ht, iters, resid = solve_system(H, ref.links, pad(Hd_elems),
                                         settings.residual_tolerance, settings.max_iterations,

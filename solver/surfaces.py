@@ -192,8 +192,15 @@ def prepare(triangles: np.ndarray, group: np.ndarray) -> Roots:
         from mathutils.geometry import delaunay_2d_cdt  # Blender's CDT, lazily (see DESIGN)
         for r in multi:
             members = R.members(r)
-            rt = _triangulate_region(triangles[members], normal[members], area[members],
-                                     R.boundary(r), R.vpos, delaunay_2d_cdt)
+            edges_v = _drop_straight_vertices(R.boundary(r), R.vpos)
+            # a triangulation of a polygon with b corners has at least b - 2 triangles:
+            # when the input has no more, the CDT cannot do better (on an office scene
+            # 98 % of the regions, quads of two triangles, and 3.5 s of 3.6 s of CDTs)
+            if len(np.unique(edges_v)) - 2 >= len(members):
+                rt = triangles[members]
+            else:
+                rt = _triangulate_region(triangles[members], normal[members],
+                                         area[members], edges_v, R.vpos, delaunay_2d_cdt)
             m = len(rt)
             if m >= len(members):
                 # a small or thin region (a chair's rounded seat band): the well-shaped
@@ -252,7 +259,8 @@ def _seg_distance(pts: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _triangulate_region(rtri, rnormal, rarea, edges_v, vpos, cdt):
     """CDT of one region's boundary plus Steiner points; returns (m, 3, 3) roots.
 
-    edges_v: (b, 2) boundary edges as global vertex ids; vpos: positions by vertex id.
+    edges_v: (b, 2) boundary edges as global vertex ids (straight vertices dropped, see
+    :func:`_drop_straight_vertices`); vpos: positions by vertex id.
     """
     nrm = (rnormal * rarea[:, None]).sum(0)
     nrm /= np.linalg.norm(nrm)
@@ -264,7 +272,6 @@ def _triangulate_region(rtri, rnormal, rarea, edges_v, vpos, cdt):
         d = p - origin
         return np.stack([(d * u).sum(-1), (d * v).sum(-1)], -1)
 
-    edges_v = _drop_straight_vertices(edges_v, vpos)
     bv, local = np.unique(edges_v, return_inverse=True)
     local = local.reshape(-1, 2)
     bpts = to2(vpos[bv])

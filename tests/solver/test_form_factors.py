@@ -88,6 +88,33 @@ def test_clipped_point_to_triangle_against_brute_force():
     assert point_to_clipped_triangle(np.array([[[0.8, 0, 0.1]]]), nx, tri, nq)[0, 0] == 0.0
 
 
+def test_the_facing_grid_classifies_every_pair_as_facing_does():
+    """facing_grid (every receiver against every source, by matrix products) returns the
+    pairs that facing, pair by pair, does not call NONE, with the same codes and in
+    receiver-major order; with a small block, so the grid is cut into many."""
+    from solver.form_factors import FULL, NONE, PARTIAL, facing, facing_grid
+
+    rng = np.random.default_rng(3)
+
+    def tris(n):
+        t = rng.uniform(-1, 1, (n, 3, 3))
+        t[: n // 3, :, 2] = rng.choice([-0.5, 0.0, 0.5], n // 3)[:, None]  # coplanar rows
+        c = t.mean(1)
+        nrm = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        return t, nrm / np.linalg.norm(nrm, axis=1, keepdims=True), c
+
+    (tp, np_, cp), (tq, nq, cq) = tris(37), tris(53)
+    i, j, code = facing_grid(tp, np_, cp, tq, nq, cq, 1e-6, block=300)
+    ii, jj = np.repeat(np.arange(37), 53), np.tile(np.arange(53), 37)
+    want = facing(tp[ii], np_[ii], cp[ii], tq[jj], nq[jj], cq[jj], 1e-6)
+    keep = want != NONE
+    np.testing.assert_array_equal(i, ii[keep])
+    np.testing.assert_array_equal(j, jj[keep])
+    np.testing.assert_array_equal(code, want[keep])
+    # the case mix is not trivial
+    assert 0.2 < (want == NONE).mean() < 0.9 and (code == FULL).any() and (code == PARTIAL).any()
+
+
 def test_dim_links_take_fewer_samples():
     """A link bringing its receiver a small part of the BF threshold gets samples in
     proportion (at least one), a bright one all of them -- between wholly exposed elements
