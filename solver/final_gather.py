@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .form_factors import point_to_clipped_triangle
-from .geometry import child_bary, sample_in_front
+from .form_factors import point_to_clipped_triangle, point_to_triangle_bound
+from .geometry import child_bary, radii, sample_in_front
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
 from .parallel import batch_rng, keyed_uniform, ordered_map
@@ -132,11 +132,21 @@ class FinalGather:
         exposed_max = H.exposed_B(np.arange(H.n)).max(1)
         B_max = H.B.max(1)
         emits = H.Be.max(1) > 0
+        rad = radii(H.tri, H.centre)
 
         def batch(s):
             rng = batch_rng(self.seed, 7919, s // BATCH_PAIRS)
             pl = pair_link[s:s + BATCH_PAIRS]
             pp, q = pair_pt[s:s + BATCH_PAIRS], self.src[pl]
+            # the roulette below on an upper bound of the form factor first: a pair that
+            # loses with it loses with the exact one too, and needs no contour integral
+            # (on a 4-office floor 77 % of the pairs lose, the bound finds most of them)
+            u = keyed_uniform(pp * len(self.src) + pl, self.seed)
+            W = self.W[pl]
+            ub = point_to_triangle_bound(x[pp], n[pp], H.centre[q], rad[q], H.area[q],
+                                         H.normal[q])
+            go = np.flatnonzero(u < ub * exposed_max[q] * W / (ROULETTE * self.bright))
+            pp, q, pl, u, W = pp[go], q[go], pl[go], u[go], W[go]
             f = point_to_clipped_triangle(x[pp][:, None, :], n[pp], H.tri[q], H.normal[q])[:, 0]
             # shadow rays from the point itself; direct light gets more (its penumbrae are
             # what a viewer sees first) where it is bright: an emitter sending the point
@@ -155,9 +165,7 @@ class FinalGather:
             # but descends as the pair would without them: on its own light (descending
             # changes the estimate near a contact; the pairs it stands for would not)
             light = f * exposed_max[q]
-            W = self.W[pl]
             prob = np.minimum(1.0, light * W / (ROULETTE * self.bright))
-            u = keyed_uniform(pp * len(self.src) + pl, self.seed)
             live = np.flatnonzero((prob >= 1.0) | (u < prob))
             pp, q, f, pl, light, W = pp[live], q[live], f[live], pl[live], light[live], W[live]
             f = f / prob[live]

@@ -16,6 +16,7 @@ energy leaving p that reaches q), so that p gathers irradiance ``H_p = sum_q F_p
 - :func:`point_to_clipped_triangle` does the same for PARTIAL pairs, clipping the source to
   the receiver point's hemisphere: the sampling fix of §3.3 (the thesis's ``RaycastFF``)
   without the bias of its disk-per-sample estimate, which underestimates near pairs.
+- :func:`point_to_triangle_bound` bounds either from above with a few dot products.
 """
 from __future__ import annotations
 
@@ -112,14 +113,39 @@ def point_to_triangle(x, nx, tri) -> np.ndarray:
     return np.clip(np.nan_to_num(_contour(P, x, nx)), 0.0, 1.0)
 
 
+def point_to_triangle_bound(x, nx, c, r, area, nq) -> np.ndarray:
+    """(m,) upper bounds of the form factor from differential areas at x (m,3), normals
+    nx (m,3), to triangles of centre c (m,3), radius r (m,) (its farthest corner), area
+    (m,) and normal nq (m,3), clipped or not: the integrand ``cos_x cos_y / (pi d^2)`` at
+    its largest over the triangle's bounding sphere (seen from x within delta = asin(r /
+    |c - x|) of its centre's direction, so both cosines are at most cos(angle - delta),
+    and d >= |c - x| - r), times the area; 1 where x is within the sphere. A few dot
+    products, for deciding before the contour integral that a pair is negligible."""
+    v = c - x
+    D = np.sqrt((v * v).sum(1))
+    u = v / np.maximum(D, 1e-300)[:, None]
+    s = np.minimum(r / np.maximum(D, 1e-300), 1.0)           # sin delta
+    cd = np.sqrt(1.0 - s * s)                                # cos delta
+
+    def cos_bound(ca):          # cos(max(0, angle - delta)) from cos(angle)
+        sa = np.sqrt(np.maximum(1.0 - ca * ca, 0.0))
+        return np.where(ca >= cd, 1.0, np.maximum(ca * cd + sa * s, 0.0))
+
+    d = np.maximum(D - r, 0.0)
+    f = area * cos_bound((u * nx).sum(1)) * cos_bound(-(u * nq).sum(1)) / (
+        np.pi * np.maximum(d * d, 1e-300))
+    # a hair over: the exact form factor is computed in another order of operations
+    return np.where(d > 0, np.minimum(f * (1.0 + 1e-9) + 1e-300, 1.0), 1.0)
+
+
 def point_to_clipped_triangle(x, nx, tri, nq) -> np.ndarray:
     """Exact form factor from differential areas at x (k,K,3), normals nx (k,3), to the part
     of each triangle tri (k,3,3) (front normal nq (k,3)) in front of x's plane: the §3.3
     configuration where one element straddles the other's plane. The triangle is clipped
     (Sutherland-Hodgman, one plane) to a polygon of at most 4 corners, held in 6 slots
     where unused slots repeat the previous corner (zero-length edges add nothing to
-    Lambert's contour integral); points behind the source's plane get 0. Rows whose
-    triangle is wholly in front take the 3-corner path. (k,K)."""
+    Lambert's contour integral); points behind the source's plane get 0. Points that see
+    the whole triangle take the 3-corner path. (k,K)."""
     # corner heights over each point's plane, (k,K,3); the points' heights over the source's
     d = (np.einsum("kcx,kx->kc", tri, nx)[:, None, :]
          - np.einsum("kjx,kx->kj", x, nx)[:, :, None])                 # (k,K,3)
@@ -132,24 +158,26 @@ def point_to_clipped_triangle(x, nx, tri, nq) -> np.ndarray:
     f = np.zeros(x.shape[:2])
     if rows.any():
         f[rows] = point_to_triangle(x[rows], nx[rows], tri[rows])
-    # rows with some point that sees part of the source: a corner in front of its plane
+    # the other rows point by point: those that see the whole source take the 3-corner
+    # path too, those that see part of it (a corner in front of their plane) are clipped
     some = ((d[..., 0] > 0) | (d[..., 1] > 0) | (d[..., 2] > 0)) & front_of_q
-    cut = ~rows & some.any(1)
-    if not cut.any():
+    r, c = np.nonzero(whole & ~rows[:, None])
+    if len(r):
+        f[r, c] = point_to_triangle(x[r, c][:, None], nx[r], tri[r])[:, 0]
+    r, c = np.nonzero(some & ~whole)
+    if len(r) == 0:
         return f
-    V = np.broadcast_to(tri[cut][:, None], (int(cut.sum()),) + x.shape[1:2] + (3, 3))
-    d, x_, nx_ = d[cut], x[cut], nx[cut]
-    Vn, dn = np.roll(V, -1, axis=2), np.roll(d, -1, axis=2)
-    keep = d >= 0
+    V, d = tri[r], d[r, c]                                        # (n,3,3), (n,3)
+    Vn, dn = np.roll(V, -1, axis=1), np.roll(d, -1, axis=1)
     cross = (d > 0) & (dn < 0) | (d < 0) & (dn > 0)
     t = np.divide(d, d - dn, out=np.zeros_like(d), where=cross)
-    P = np.stack([V, V + t[..., None] * (Vn - V)], 3).reshape(x_.shape[:2] + (6, 3))
-    ok = np.stack([keep, cross], 3).reshape(x_.shape[:2] + (6,))
-    for _ in range(2):  # forward fill, cyclically, from the previous valid slot
-        for s in range(6):
-            fill = ~ok[..., s] & ok[..., s - 1]
-            P[..., s, :][fill] = P[..., s - 1, :][fill]
-            ok[..., s] |= fill
-    g = _contour(P, x_, nx_)
-    f[cut] = np.where(ok.any(-1) & front_of_q[cut], np.nan_to_num(g), 0.0)
+    P = np.stack([V, V + t[..., None] * (Vn - V)], 2).reshape(-1, 6, 3)
+    ok = np.stack([d >= 0, cross], 2).reshape(-1, 6)
+    # an unused slot repeats the last used one before it, cyclically (by index: 12
+    # masked copies were half this function's time)
+    last = np.maximum.accumulate(np.where(ok, np.arange(6), -1), axis=1)
+    last = np.where(last < 0, last[:, -1:], last)
+    P = np.take_along_axis(P, last[..., None], 1)
+    g = _contour(P[:, None], x[r, c][:, None], nx[r])[:, 0]
+    f[r, c] = np.where(ok.any(-1), np.nan_to_num(g), 0.0)
     return np.clip(f, 0.0, 1.0)

@@ -115,6 +115,37 @@ def test_the_facing_grid_classifies_every_pair_as_facing_does():
     assert 0.2 < (want == NONE).mean() < 0.9 and (code == FULL).any() and (code == PARTIAL).any()
 
 
+def test_the_form_factor_bound_is_never_below_the_exact_form_factor():
+    """point_to_triangle_bound, which lets the final gather's roulette drop a pair before
+    its contour integral, is an upper bound of the (clipped) exact form factor for points
+    anywhere around triangles of any size and orientation, and is not vacuous: it is
+    within 50 % of the exact value for a far point."""
+    from solver.form_factors import point_to_clipped_triangle, point_to_triangle_bound
+    from solver.geometry import radii
+
+    rng = np.random.default_rng(1)
+    m = 50000
+    tri = rng.uniform(-1, 1, (m, 3, 3)) * rng.uniform(0.01, 1, (m, 1, 1))
+    c = tri.mean(1)
+    nq = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = 0.5 * np.linalg.norm(nq, axis=1)
+    nq /= 2 * area[:, None]
+    x = rng.normal(size=(m, 3)) * rng.uniform(0.01, 3, (m, 1))
+    nx = rng.normal(size=(m, 3))
+    nx /= np.linalg.norm(nx, axis=1, keepdims=True)
+    f = point_to_clipped_triangle(x[:, None], nx, tri, nq)[:, 0]
+    b = point_to_triangle_bound(x, nx, c, radii(tri, c), area, nq)
+    assert (f <= b).all()
+    assert (f > 0).mean() > 0.2 and (b < 1.0).mean() > 0.5
+    # a unit square's half, 10 m away, facing the point: F = A / (pi r^2) nearly
+    t = np.array([[[10.0, -0.5, -0.5], [10.0, 0.5, -0.5], [10.0, 0.5, 0.5]]])
+    x0, n0, nq0 = np.zeros((1, 3)), np.array([[1.0, 0, 0]]), np.array([[-1.0, 0, 0]])
+    f0 = point_to_clipped_triangle(x0[:, None], n0, t, nq0)[0, 0]
+    b0 = point_to_triangle_bound(x0, n0, t.mean(1), radii(t, t.mean(1)), np.array([0.5]),
+                                 nq0)[0]
+    assert f0 <= b0 < 1.5 * f0
+
+
 def test_dim_links_take_fewer_samples():
     """A link bringing its receiver a small part of the BF threshold gets samples in
     proportion (at least one), a bright one all of them -- between wholly exposed elements
