@@ -6,8 +6,8 @@ re-triangulated with Blender's constrained Delaunay triangulation
 (``mathutils.geometry.delaunay_2d_cdt``) with the region's boundary and the footprint's
 edges as constraints; the CDT intersects the constraints, which clips the footprint to the
 region. The pieces are then refined à la Ruppert (split encroached constraint segments,
-insert circumcentres of skinny triangles; one CDT per pass, all insertions of a pass
-batched) until no triangle has an angle below ``MIN_ANGLE_DEG``. Exceptions, where no
+insert circumcentres of skinny triangles; one CDT per pass, all insertions of a pass --
+segment splits and circumcentres -- batched) until no triangle has an angle below ``MIN_ANGLE_DEG``. Exceptions, where no
 triangulation can do better or refinement would not end: a triangle whose small angle lies
 between two constraint segments; triangles near an *acute apex* (constraint segments
 meeting at under ``ACUTE_DEG``, e.g. a footprint edge crossing the region's rim at a
@@ -364,42 +364,40 @@ def _cut_region(origin, nrm, area, edges_v, vpos, polys, labels, cdt):
         enc = constrained & (opp > 0.5 * np.pi + 1e-12)
         split_rows = seg_rows[np.unique(pos[enc])]
         split_rows = split_rows[splittable[split_rows]]
-        new_pts = []
-        if not len(split_rows):
-            # 2. skinny triangles, unless their small angle lies between two segments
-            amin = ang.argmin(1)
-            skinny = ang.min(1) < bad_angle
-            # a finite circumcentre needs a non-zero area
-            skinny &= np.abs(np.cross(t2[:, 1] - t2[:, 0], t2[:, 2] - t2[:, 0])) > 0
-            r = np.arange(len(tri))
-            fixed = constrained[r, amin] & constrained[r, (amin + 2) % 3]
-            # ... or their shortest edge joins two segments of one acute apex on one shell
-            # (Shewchuk's rule: splitting it would only cascade into the apex)
-            p_, q_ = tri[r, (amin + 1) % 3], tri[r, (amin + 2) % 3]
-            fixed |= ((pt_apex[p_] >= 0) & (pt_apex[p_] == pt_apex[q_])
-                      & (np.abs(shell[p_] - shell[q_]) <= SHELL_TOL * shell[p_]))
-            short = np.sort(np.linalg.norm(t2 - np.roll(t2, -1, 1), axis=-1), 1)[:, 0]
-            cand = np.flatnonzero(skinny & ~fixed & (short > min_split))
-            c, rad = _circumcentres(t2[cand])
-            if len(apex_pos):
-                far = (((c[:, None] - apex_pos) ** 2).sum(-1) >= apex_r ** 2).all(1)
-                cand, c, rad = cand[far], c[far], rad[far]
-            if not len(cand):
-                break
+        # 2. skinny triangles, unless their small angle lies between two segments, in the
+        # same pass (one CDT for both: on the 16-office floor 73 -> 24 passes) but not
+        # along a segment this pass splits (the split changes them anyway)
+        amin = ang.argmin(1)
+        skinny = (ang.min(1) < bad_angle) & ~enc.any(1)
+        # a finite circumcentre needs a non-zero area
+        skinny &= np.abs(np.cross(t2[:, 1] - t2[:, 0], t2[:, 2] - t2[:, 0])) > 0
+        r = np.arange(len(tri))
+        fixed = constrained[r, amin] & constrained[r, (amin + 2) % 3]
+        # ... or their shortest edge joins two segments of one acute apex on one shell
+        # (Shewchuk's rule: splitting it would only cascade into the apex)
+        p_, q_ = tri[r, (amin + 1) % 3], tri[r, (amin + 2) % 3]
+        fixed |= ((pt_apex[p_] >= 0) & (pt_apex[p_] == pt_apex[q_])
+                  & (np.abs(shell[p_] - shell[q_]) <= SHELL_TOL * shell[p_]))
+        short = np.sort(np.linalg.norm(t2 - np.roll(t2, -1, 1), axis=-1), 1)[:, 0]
+        cand = np.flatnonzero(skinny & ~fixed & (short > min_split))
+        c, rad = _circumcentres(t2[cand])
+        if len(apex_pos):
+            far = (((c[:, None] - apex_pos) ** 2).sum(-1) >= apex_r ** 2).all(1)
+            cand, c, rad = cand[far], c[far], rad[far]
+        ins = np.zeros((0, 2))
+        if len(cand):
             pri = np.argsort(-rad, kind="stable")[:MAX_BATCH]
             c, rad = c[pri], rad[pri]
             d = np.linalg.norm(c[:, None] - c[None], axis=-1)
             clash = (d < CONFLICT * np.minimum(rad[:, None], rad[None])) & np.tri(
                 len(c), k=-1, dtype=bool)
-            ok = ~clash.any(1)
-            c = c[ok]
+            c = c[~clash.any(1)]
+            # a circumcentre that encroaches a segment splits that segment instead
             hits = _encroached_by(c, pts, segs)
-            enc_any = hits.any(1)
-            split_rows = np.flatnonzero((hits & splittable).any(0))
-            ins = c[~enc_any & _in_loops(c, ba, bb)]
-            if not len(split_rows) and not len(ins):
-                break
-            new_pts.append(ins)
+            split_rows = np.union1d(split_rows, np.flatnonzero((hits & splittable).any(0)))
+            ins = c[~hits.any(1) & _in_loops(c, ba, bb)]
+        if not len(split_rows) and not len(ins):
+            break
         # split segments at their midpoints, or on a power-of-two shell around their apex
         a_, b_ = segs[split_rows, 0], segs[split_rows, 1]
         mids = _split_points(pts, a_, b_, seg_apex[split_rows], scale)
@@ -408,7 +406,7 @@ def _cut_region(origin, nrm, area, edges_v, vpos, polys, labels, cdt):
         keep[split_rows] = False
         segs = np.concatenate([segs[keep], np.stack([a_, m_id], 1), np.stack([m_id, b_], 1)])
         seg_apex = np.concatenate([seg_apex[keep], seg_apex[split_rows], seg_apex[split_rows]])
-        extra = np.concatenate([mids] + new_pts) if new_pts else mids
+        extra = np.concatenate([mids, ins])
         pts = np.concatenate([pts, extra])
         exact = np.concatenate([exact, np.full(len(extra), -1, np.int64)])
 

@@ -133,6 +133,11 @@ class FinalGather:
         B_max = H.B.max(1)
         emits = H.Be.max(1) > 0
         rad = radii(H.tri, H.centre)
+        recv = np.repeat(np.arange(H.n), self.count)      # the links' receivers, in order
+        link_odds = point_to_triangle_bound(
+            H.centre[recv], H.normal[recv], H.centre[self.src], rad[self.src],
+            H.area[self.src], H.normal[self.src], rx=rad[recv]
+        ) * exposed_max[self.src] * self.W / (ROULETTE * self.bright)
 
         def batch(s):
             rng = batch_rng(self.seed, 7919, s // BATCH_PAIRS)
@@ -141,7 +146,10 @@ class FinalGather:
             # the roulette below on an upper bound of the form factor first: a pair that
             # loses with it loses with the exact one too, and needs no contour integral
             # (on a 4-office floor 77 % of the pairs lose, the bound finds most of them)
+            # (on the link's bound for its whole receiver first, then the point's)
             u = keyed_uniform(pp * len(self.src) + pl, self.seed)
+            go = np.flatnonzero(u < link_odds[pl])
+            pp, q, pl, u = pp[go], q[go], pl[go], u[go]
             W = self.W[pl]
             ub = point_to_triangle_bound(x[pp], n[pp], H.centre[q], rad[q], H.area[q],
                                          H.normal[q])

@@ -113,16 +113,19 @@ def point_to_triangle(x, nx, tri) -> np.ndarray:
     return np.clip(np.nan_to_num(_contour(P, x, nx)), 0.0, 1.0)
 
 
-def point_to_triangle_bound(x, nx, c, r, area, nq) -> np.ndarray:
+def point_to_triangle_bound(x, nx, c, r, area, nq, rx=0.0) -> np.ndarray:
     """(m,) upper bounds of the form factor from differential areas at x (m,3), normals
     nx (m,3), to triangles of centre c (m,3), radius r (m,) (its farthest corner), area
     (m,) and normal nq (m,3), clipped or not: the integrand ``cos_x cos_y / (pi d^2)`` at
     its largest over the triangle's bounding sphere (seen from x within delta = asin(r /
     |c - x|) of its centre's direction, so both cosines are at most cos(angle - delta),
-    and d >= |c - x| - r), times the area; 1 where x is within the sphere. A few dot
-    products, for deciding before the contour integral that a pair is negligible."""
+    and d >= |c - x| - r), times the area; 1 where x is within the sphere. ``rx`` (m,):
+    the same for every point of x's plane within rx of x (a receiving element: r + rx
+    in place of r). A few dot products, for deciding before the contour integral that a
+    pair is negligible."""
+    r = r + rx
     v = c - x
-    D = np.sqrt((v * v).sum(1))
+    D = np.sqrt(np.einsum("ij,ij->i", v, v))     # a sum over an axis of 3 is 3x slower
     u = v / np.maximum(D, 1e-300)[:, None]
     s = np.minimum(r / np.maximum(D, 1e-300), 1.0)           # sin delta
     cd = np.sqrt(1.0 - s * s)                                # cos delta
@@ -132,8 +135,8 @@ def point_to_triangle_bound(x, nx, c, r, area, nq) -> np.ndarray:
         return np.where(ca >= cd, 1.0, np.maximum(ca * cd + sa * s, 0.0))
 
     d = np.maximum(D - r, 0.0)
-    f = area * cos_bound((u * nx).sum(1)) * cos_bound(-(u * nq).sum(1)) / (
-        np.pi * np.maximum(d * d, 1e-300))
+    cx, cq = np.einsum("ij,ij->i", u, nx), -np.einsum("ij,ij->i", u, nq)
+    f = area * cos_bound(cx) * cos_bound(cq) / (np.pi * np.maximum(d * d, 1e-300))
     # a hair over: the exact form factor is computed in another order of operations
     return np.where(d > 0, np.minimum(f * (1.0 + 1e-9) + 1e-300, 1.0), 1.0)
 
@@ -177,7 +180,7 @@ def point_to_clipped_triangle(x, nx, tri, nq) -> np.ndarray:
     # masked copies were half this function's time)
     last = np.maximum.accumulate(np.where(ok, np.arange(6), -1), axis=1)
     last = np.where(last < 0, last[:, -1:], last)
-    P = np.take_along_axis(P, last[..., None], 1)
+    P = P[np.arange(len(P))[:, None], last]
     g = _contour(P[:, None], x[r, c][:, None], nx[r])[:, 0]
     f[r, c] = np.where(ok.any(-1), np.nan_to_num(g), 0.0)
     return np.clip(f, 0.0, 1.0)

@@ -105,7 +105,7 @@ def sample_bary_pairs(count: int, samples: int, rng: np.random.Generator
     bp = sample_bary(count, samples, rng)
     bq = sample_bary(count, samples, rng)
     perm = rng.permuted(np.tile(np.arange(samples), (count, 1)), axis=1)
-    return bp, np.take_along_axis(bq, perm[..., None], axis=1)
+    return bp, bq[np.arange(count)[:, None], perm]
 
 
 def sample_in_front(x: np.ndarray, nx: np.ndarray, tri: np.ndarray, samples: int,

@@ -118,7 +118,8 @@ def test_the_facing_grid_classifies_every_pair_as_facing_does():
 def test_the_form_factor_bound_is_never_below_the_exact_form_factor():
     """point_to_triangle_bound, which lets the final gather's roulette drop a pair before
     its contour integral, is an upper bound of the (clipped) exact form factor for points
-    anywhere around triangles of any size and orientation, and is not vacuous: it is
+    anywhere around triangles of any size and orientation (and, with rx, for every point
+    of the receiver's plane within rx), and is not vacuous: it is
     within 50 % of the exact value for a far point."""
     from solver.form_factors import point_to_clipped_triangle, point_to_triangle_bound
     from solver.geometry import radii
@@ -137,6 +138,14 @@ def test_the_form_factor_bound_is_never_below_the_exact_form_factor():
     b = point_to_triangle_bound(x, nx, c, radii(tri, c), area, nq)
     assert (f <= b).all()
     assert (f > 0).mean() > 0.2 and (b < 1.0).mean() > 0.5
+    # with rx: for every point of x's plane within rx of x (a receiving element)
+    rx = rng.uniform(0, 0.5, m)
+    t = rng.normal(size=(m, 3))
+    t -= (t * nx).sum(1, keepdims=True) * nx
+    t *= (rx * rng.uniform(0, 1, m) / np.linalg.norm(t, axis=1))[:, None]
+    f2 = point_to_clipped_triangle((x + t)[:, None], nx, tri, nq)[:, 0]
+    b2 = point_to_triangle_bound(x, nx, c, radii(tri, c), area, nq, rx=rx)
+    assert (f2 <= b2).all() and (b2 >= b).all() and (b2 < 1.0).mean() > 0.3
     # a unit square's half, 10 m away, facing the point: F = A / (pi r^2) nearly
     t = np.array([[[10.0, -0.5, -0.5], [10.0, 0.5, -0.5], [10.0, 0.5, 0.5]]])
     x0, n0, nq0 = np.zeros((1, 3)), np.array([[1.0, 0, 0]]), np.array([[-1.0, 0, 0]])
