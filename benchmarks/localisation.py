@@ -12,7 +12,8 @@ log(surfaces) per method (the target: LOCALISED <= 1.1 from 550 to 26,833 surfac
     python benchmarks/localisation.py --preset MEDIUM --chairs 1 --offices --noise
 
 HIERARCHICAL is skipped on scenes larger than ``--max-hierarchical`` surfaces (it grows
-quadratically; the issue allows 10 minutes).
+quadratically; the issue allows 10 minutes); the speed-up of each LOCALISED depth is printed
+at the largest scene it ran on (the issue's target: >= 5x there).
 """
 from __future__ import annotations
 
@@ -51,7 +52,9 @@ def main() -> None:
     ap.add_argument("--preset", default="DRAFT")
     ap.add_argument("--chairs", type=int, nargs="*", default=[1, 2, 4, 8])
     ap.add_argument("--offices", type=int, nargs="*", default=[1, 2, 4, 8, 16])
-    ap.add_argument("--max-hierarchical", type=int, default=7000)
+    ap.add_argument("--max-hierarchical", type=int, default=14000,
+                    help="skip HIERARCHICAL above this many surfaces (office x8, 13,418, "
+                         "took 186 s at DRAFT; office x16 670 s, over the issue's 10 min)")
     ap.add_argument("--depths", type=int, nargs="*", default=[0, 1],
                     help="recursion depths of LOCALISED to run")
     ap.add_argument("--noise", action="store_true",
@@ -72,6 +75,7 @@ def main() -> None:
             + f" {'dFlux':>7s} {'RMS':>6s}")
     print(head)
     times: dict[str, list] = {m: [] for m, _ in methods if "seed" not in m}
+    seconds: dict[tuple, tuple] = {}     # (scene, method) -> (surfaces, seconds)
     for name, desc in scenes:
         scene, _ = to_solver_scene(desc)
         n = scene.n_triangles
@@ -102,6 +106,7 @@ def main() -> None:
                 rms = float(np.sqrt(np.mean(((a - b)[keep] / b[keep]) ** 2)))
             if method in times:
                 times[method].append((n, sec))
+            seconds[(name, method)] = (n, sec)
             print(f"{name:12s} {n:8d} {method:13s} {sec:8.2f} "
                   + " ".join(f"{ph.get(p, 0.0):8.2f}" for p in PHASES)
                   + f" {c.get('elements', 0):9d} {c.get('links', 0):9d} {c.get('rays', 0):10d}"
@@ -111,6 +116,15 @@ def main() -> None:
             x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
             slope = np.polyfit(x, y, 1)[0]
             print(f"slope of log(time) against log(surfaces), {method}: {slope:.2f}")
+    hier = [(n, sec, name) for (name, m), (n, sec) in seconds.items() if m == "HIERARCHICAL"]
+    if hier:
+        n, sec, name = max(hier)
+        within = "within" if sec <= 600 else "NOT within"
+        for method in times:
+            if method != "HIERARCHICAL" and (name, method) in seconds:
+                print(f"{method} against HIERARCHICAL at the largest scene it solved ({name}, "
+                      f"{sec:.1f} s, {within} 10 min): {sec / seconds[(name, method)][1]:.1f}x "
+                      "faster (target >= 5x)")
 
 
 if __name__ == "__main__":
