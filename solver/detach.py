@@ -7,13 +7,14 @@ re-triangulated with Blender's constrained Delaunay triangulation
 edges as constraints; the CDT intersects the constraints, which clips the footprint to the
 region. The pieces are then refined à la Ruppert (split encroached constraint segments,
 insert circumcentres of skinny triangles; one CDT per pass, all insertions of a pass --
-segment splits and circumcentres -- batched) until no triangle has an angle below ``MIN_ANGLE_DEG``. Exceptions, where no
-triangulation can do better or refinement would not end: a triangle whose small angle lies
-between two constraint segments; triangles near an *acute apex* (constraint segments
-meeting at under ``ACUTE_DEG``, e.g. a footprint edge crossing the region's rim at a
-shallow angle), inside its protected disc (``PROTECT`` x its shortest segment), where
-segments are split on power-of-two shells; and no refinement below ``MIN_FEATURE_REL`` of
-the region's extent (the CDT computes in float32). Each piece is labelled by the footprint
+segment splits and circumcentres -- batched) until no triangle has an angle below
+``MIN_ANGLE_DEG``. Exceptions, where no triangulation can do better or refinement would
+not end: a triangle whose small angle lies between two constraint segments; triangles
+near an *acute apex* (constraint segments meeting at under ``ACUTE_DEG``, e.g. a
+footprint edge crossing the region's rim at a shallow angle), inside its protected disc
+(``PROTECT`` x its shortest segment), where segments are split on power-of-two shells; and
+no refinement below ``MIN_FEATURE_REL`` of the region's extent (the CDT computes in
+float32). Each piece is labelled by the footprint
 holding its centroid. Cut vertices are CDT vertices shared by the triangles on both sides,
 so the pieces meet without cracks or T-vertices along the cut.
 
@@ -365,7 +366,7 @@ def _cut_region(origin, nrm, area, edges_v, vpos, polys, labels, cdt):
         split_rows = seg_rows[np.unique(pos[enc])]
         split_rows = split_rows[splittable[split_rows]]
         # 2. skinny triangles, unless their small angle lies between two segments, in the
-        # same pass (one CDT for both: on the 16-office floor 73 -> 24 passes) but not
+        # same pass (one CDT for both: on the 16-office floor 73 -> 23 passes) but not
         # along a segment this pass splits (the split changes them anyway)
         amin = ang.argmin(1)
         skinny = (ang.min(1) < bad_angle) & ~enc.any(1)

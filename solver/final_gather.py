@@ -143,10 +143,10 @@ class FinalGather:
             rng = batch_rng(self.seed, 7919, s // BATCH_PAIRS)
             pl = pair_link[s:s + BATCH_PAIRS]
             pp, q = pair_pt[s:s + BATCH_PAIRS], self.src[pl]
-            # the roulette below on an upper bound of the form factor first: a pair that
-            # loses with it loses with the exact one too, and needs no contour integral
-            # (on a 4-office floor 77 % of the pairs lose, the bound finds most of them)
-            # (on the link's bound for its whole receiver first, then the point's)
+            # the roulette below, first on upper bounds of the form factor (the link's for
+            # its whole receiver, then the point's): a pair that loses with a bound loses
+            # with the exact value too, and needs no contour integral (on a 4-office
+            # floor 77 % of the pairs lose, the bounds find most of them)
             u = keyed_uniform(pp * len(self.src) + pl, self.seed)
             go = np.flatnonzero(u < link_odds[pl])
             pp, q, pl, u = pp[go], q[go], pl[go], u[go]
