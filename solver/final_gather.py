@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from .form_factors import point_to_clipped_triangle, point_to_triangle_bound
-from .geometry import child_bary, radii, sample_in_front
+from .geometry import child_bary, sample_in_front
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
 from .parallel import batch_rng, keyed_uniform, ordered_map
@@ -132,7 +132,7 @@ class FinalGather:
         exposed_max = H.exposed_B(np.arange(H.n)).max(1)
         B_max = H.B.max(1)
         emits = H.Be.max(1) > 0
-        rad = radii(H.tri, H.centre)
+        rad = H.radius
         recv = np.repeat(np.arange(H.n), self.count)      # the links' receivers, in order
         link_odds = point_to_triangle_bound(
             H.centre[recv], H.normal[recv], H.centre[self.src], rad[self.src],

@@ -9,6 +9,7 @@ field        shape/dtype   meaning
 tri          (n,3,3) f8    corners (winding = front face)
 normal       (n,3) f8      unit front normal
 centre       (n,3) f8      centroid
+radius       (n,) f8       distance from the centroid to the farthest corner
 area         (n,) f8       area
 root         (n,) i8       root triangle the element descends from
 parent       (n,) i8       parent row, -1 for roots
@@ -31,14 +32,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import cosine_directions, normals_areas, points_at, sample_bary, subdivide
+from .geometry import (cosine_directions, normals_areas, points_at, radii, sample_bary,
+                       subdivide)
 
 PROBE_RAYS = 16   # exposure probe rays per element
 
 
 class Hierarchy:
-    _FIELDS = ("tri", "normal", "centre", "area", "root", "parent", "first_child", "level",
-               "slot", "B", "Brange", "rho", "Be", "weight", "boost", "rays_cast", "rays_inside", "probed")
+    _FIELDS = ("tri", "normal", "centre", "radius", "area", "root", "parent", "first_child",
+               "level", "slot", "B", "Brange", "rho", "Be", "weight", "boost", "rays_cast",
+               "rays_inside", "probed")
 
     def __init__(self, root_tri: np.ndarray, rho: np.ndarray, Be: np.ndarray,
                  weight: np.ndarray):
@@ -49,6 +52,7 @@ class Hierarchy:
         self.tri = root_tri.copy()
         self.normal = normal
         self.centre = root_tri.mean(1)
+        self.radius = radii(root_tri, self.centre)
         self.area = area
         self.root = np.arange(r)
         self.parent = np.full(r, -1)
@@ -81,12 +85,14 @@ class Hierarchy:
         if k == 0:
             return
         kids = subdivide(self.tri[idx]).reshape(-1, 3, 3)
+        centre = kids.mean(1)
         start = self.n
         rep = np.repeat(idx, 4)
         new = {
             "tri": kids,
             "normal": self.normal[rep],  # planar: children keep the parent's exact normal
-            "centre": kids.mean(1),
+            "centre": centre,
+            "radius": radii(kids, centre),
             "area": self.area[rep] * 0.25,
             "root": self.root[rep],
             "parent": rep,

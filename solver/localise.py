@@ -1113,8 +1113,9 @@ def _full_resolution_gather(r: _Result, occ: Occluders, tri: np.ndarray, bary: n
     nrm, area = normals_areas(tri)
     H2 = object.__new__(Hierarchy)
     H2.__dict__.update(H.__dict__)
-    extra = dict(tri=tri, normal=nrm, centre=tri.mean(1), area=area, parent=leaf,
-                 first_child=np.full(k, -1, np.int64), level=H.level[leaf] + 1)
+    centre = tri.mean(1)
+    extra = dict(tri=tri, normal=nrm, centre=centre, radius=radii(tri, centre), area=area,
+                 parent=leaf, first_child=np.full(k, -1, np.int64), level=H.level[leaf] + 1)
     for f in Hierarchy._FIELDS:   # the rest as the leaf's (never read: points are no source)
         v = extra[f] if f in extra else getattr(H, f)[leaf]
         setattr(H2, f, np.concatenate([getattr(H, f), v]))

@@ -11,9 +11,10 @@ receivers and analytic lights. One step evaluates the whole batch:
    radiosity may vary), each times the source's radiosity and the receiver's weight:
    ``err = w_p B_q max(F_max - F_min, F_pq min(1, A_q / (pi r^2)))`` (BF refinement);
 3. pairs under ``eps`` (or with both elements at the minimum area) get K jittered shadow
-   rays -- a dim pair between wholly exposed elements, bringing its receiver less than
-   ``eps`` (:data:`DIM_LINK`), K times that fraction, at least one (on a 16-office floor's
-   cluster solve: 2.7 -> 1.1 s of link form factors); one bringing less than ROULETTE x
+   rays -- a dim pair, bringing its receiver less than ``eps`` (:data:`DIM_LINK`), K
+   times that fraction, at least one (on a 16-office floor's cluster solve: 2.7 -> 1.1 s
+   of link form factors, and a 4-office floor's solves 5.5 -> 2.7 M samples once pairs
+   with a partly enclosed end were let in); one bringing less than ROULETTE x
    eps first plays Russian roulette (:meth:`Refiner.roulette`: it survives with a
    probability in proportion to its light and carries the inverse as its weight). A
    partly visible pair whose shadow error ``w_p B_q F 2 min(v, 1 - v)`` is over ``eps``
@@ -35,7 +36,7 @@ import numpy as np
 from .errors import Cancelled
 from .form_factors import (FULL, NONE, PARTIAL, facing, facing_grid,
                            point_to_clipped_triangle, point_to_triangle)
-from .geometry import points_at, radii, sample_bary, sample_bary_pairs
+from .geometry import points_at, sample_bary, sample_bary_pairs
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
 from .parallel import ordered_map
@@ -286,8 +287,7 @@ class Refiner:
         # factor (FAR / (FAR - 1))^2 of the mean, so a survivor's weight cannot make one
         # output point's value spike (a floor's root reaching to a chair's wheel)
         r = np.sqrt(((H.centre[q[c]] - H.centre[p[c]]) ** 2).sum(1))
-        c = c[r >= ROULETTE_FAR * (radii(H.tri[p[c]], H.centre[p[c]])
-                                   + radii(H.tri[q[c]], H.centre[q[c]]))]
+        c = c[r >= ROULETTE_FAR * (H.radius[p[c]] + H.radius[q[c]])]
         # what a source partly inside a closed object passes on, probed here (the oracle
         # took it for wholly exposed)
         e0 = np.maximum(H.exposed_fraction(q[c]), H.MIN_EXPOSURE)
@@ -316,20 +316,19 @@ class Refiner:
         r2 = ((H.centre[q] - H.centre[p]) ** 2).sum(1)
         near = H.area[q] > NEAR_RATIO * np.pi * r2
         K = np.where(near, self.shadow_rays * NEAR_FACTOR, self.shadow_rays)
-        # both ends' exposures, here on the calling thread (it writes H)
+        # both ends' exposures, here on the calling thread (it writes H); ``light`` took
+        # the source's exposure before its probe
+        e0 = H.exposure[q]
         H.probe_exposure(np.concatenate([p, q]), self.occ, self.rng)
         if light is not None:
             # a link bringing its receiver less than the BF threshold (``light``: the
             # oracle's estimate, weighted as eps is) gets samples in proportion, at least
             # one: its visibility noise is (light)^2 V (1 - V) / samples, so no dim link's
             # share of the noise exceeds a bright one's (as the final gather's DIM_PAIR).
-            # Not between elements partly inside a closed object: such
-            # a source radiates B / e, so a receiver's few rays that miss its enclosure
-            # would be amplified 1 / e -- on a 16-office floor two cluster solves stopped
-            # converging (100 iterations at 3 % residual)
-            dim_ok = (H.exposed_fraction(p) >= 1.0) & (H.exposed_fraction(q) >= 1.0)
-            K = np.where(dim_ok, np.minimum(K, ray_counts(
-                K * np.minimum(1.0, light / (DIM_LINK * self.eps)))), K)
+            # A source partly inside a closed object radiates B / e: its light is what
+            # the probe found
+            light = light * e0 / H.exposure[q]
+            K = np.minimum(K, ray_counts(K * np.minimum(1.0, light / (DIM_LINK * self.eps))))
         # pieces of a fixed size, each with its own generator drawn here in order: the
         # result does not depend on how many threads evaluate them
         jobs = []

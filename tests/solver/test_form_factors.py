@@ -5,7 +5,7 @@ import pytest
 from solver import Lights, SolverScene, SolverSettings, solve
 from solver.visibility import Occluders
 
-from solver_scenes import grid, parallel_rectangles, perpendicular_rectangles
+from solver_scenes import grid, open_box, parallel_rectangles, perpendicular_rectangles
 
 
 def _transfer(receiver, emitter):
@@ -157,40 +157,52 @@ def test_the_form_factor_bound_is_never_below_the_exact_form_factor():
 
 def test_dim_links_take_fewer_samples():
     """A link bringing its receiver a small part of the BF threshold gets samples in
-    proportion (at least one), a bright one all of them -- between wholly exposed elements
-    only (a partly enclosed source radiates B / e, which would amplify a receiver's single
-    ray 1 / e); the refinement marks a dim link's visibility unknown (NaN: one ray cannot
-    say its source is wholly visible), so the leaves' gather traces it instead of trusting
-    that ray."""
+    proportion (at least one), a bright one all of them. A partly enclosed receiver
+    changes nothing; a partly enclosed source radiates B / e, so its light is what its
+    probe found (the oracle may have seen it before the probe, as wholly exposed). The
+    refinement marks a dim link's visibility unknown (NaN: one ray cannot say its source
+    is wholly visible), so the leaves' gather traces it instead of trusting that ray."""
     from solver.hierarchy import Hierarchy
-    from solver.refine import FULL, NEAR_FACTOR, Refiner
+    from solver.refine import FULL, NEAR_FACTOR, Refiner, ray_counts
     from solver.visibility import Occluders
 
     recv = grid(1, (0, 0, 0), (1, 0, 0), (0, 1, 0))
-    emit = grid(1, (0, 0, 1), (0, 1, 0), (1, 0, 0))
+    emit = grid(1, (0, 0, 1), (0, 1, 0), (1, 0, 0))     # facing down
     tri = np.concatenate([recv, emit])
     n = len(tri)
-    H = Hierarchy(tri, np.full((n, 3), 0.5), np.zeros((n, 3)), np.ones(n))
-    far = np.array([[[50.0, 50, 50], [51, 50, 50], [50, 51, 50]]])   # traced, never hit
-    occ = Occluders(far)
-    ref = Refiner(H, occ, np.random.default_rng(0), eps=1.0, min_area=1e-6, plane_tol=1e-9,
-                  shadow_rays=8, light_samples=4, tick=lambda *a: None)
     p, q = np.array([0, 0, 0, 1]), np.array([2, 3, 2, 3])
     light = np.array([1e-3, 0.25, 1.0, 5.0])      # x eps
     full = 8 * NEAR_FACTOR                         # the squares are near each other
-    # receivers or sources half inside a closed object (as probed): all samples
-    H.set_exposure(np.r_[p, q], np.full(8, 8), 16)
-    _, _, K = ref.link_form_factors(p, q, np.full(4, FULL), light)
-    assert K.tolist() == [full] * 4
-    H.set_exposure(q, np.full(4, 16), 16)
-    _, _, K = ref.link_form_factors(p, q, np.full(4, FULL), light)
-    assert K.tolist() == [full] * 4
+
+    def refiner(occ):
+        H = Hierarchy(tri, np.full((n, 3), 0.5), np.zeros((n, 3)), np.ones(n))
+        return H, Refiner(H, occ, np.random.default_rng(0), eps=1.0, min_area=1e-6,
+                          plane_tol=1e-9, shadow_rays=8, light_samples=4,
+                          tick=lambda *a: None)
+
+    far = np.array([[[50.0, 50, 50], [51, 50, 50], [50, 51, 50]]])   # traced, never hit
+    occ = Occluders(far)
+    H, ref = refiner(occ)
     H.set_exposure(np.r_[p, q], np.full(8, 16), 16)   # wholly exposed
-    rays0 = occ.rays
     F, Fu, K = ref.link_form_factors(p, q, np.full(4, FULL), light)
     assert K.tolist() == [1, full // 4, full, full]
-    assert occ.rays - rays0 == K.sum()             # one ray per sample
+    assert occ.rays == K.sum()                     # one ray per sample
     assert np.allclose(F, Fu) and (Fu > 0).all()   # nothing occludes: V = 1
+    # both ends half inside a closed object, as probed before the oracle took the light
+    H.set_exposure(np.r_[p, q], np.full(8, 8), 16)
+    _, _, K = ref.link_form_factors(p, q, np.full(4, FULL), light)
+    assert K.tolist() == [1, full // 4, full, full]
+    # the source probed here: a closed box holds the part of it beyond x = 0.4
+    x0, x1, y0, y1, z0, z1 = 0.4, 1.5, -0.5, 1.5, 0.9, 1.1
+    shell = np.concatenate([open_box((x0, y0, z0), (x1, y1, z1), 1),
+                            grid(1, (x0, y1, z0), (x1 - x0, 0, 0), (0, y0 - y1, 0))])
+    H, ref = refiner(Occluders(shell))
+    _, _, K = ref.link_form_factors(p, q, np.full(4, FULL), light)
+    e = H.exposed_fraction(q)
+    assert (e > 0).all() and (e < 1).all()
+    want = ray_counts(full * np.minimum(1.0, light / e))
+    assert K.tolist() == want.tolist()
+    assert want[1] > full // 4                     # the correction changed the count
 
 
 def test_negligible_links_play_roulette_and_keep_their_light(monkeypatch):
