@@ -26,6 +26,7 @@ import threading
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from multiprocessing.connection import wait as wait_ready
+from multiprocessing.reduction import ForkingPickler
 
 import numpy as np
 
@@ -134,9 +135,9 @@ def forked_map(fn, jobs: list, workers: int, poll=None) -> list:
 def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
     """Yield ``fn(job)`` for each job, in job order, computed in up to ``workers`` forked
     processes; results are pickled back. The processes inherit ``fn`` and ``jobs`` by the
-    fork, so neither need pickle. A free worker takes the next job, unless that job is
-    ``window`` or more jobs ahead of the next result to yield (which bounds the results
-    held here). ``poll(done)`` runs on the calling thread about every 0.1 s (progress, the
+    fork, so neither need pickle. A free worker takes the next job -- as soon as its
+    result is read, before it is unpickled here --, unless that job is ``window`` or more
+    jobs ahead of the next result to yield (which bounds the results held here). ``poll(done)`` runs on the calling thread about every 0.1 s (progress, the
     cancel check); an exception it raises -- or one a job raises, re-raised here -- stops
     the workers at once. A worker that dies (killed for memory) is a SolverError, not a
     hang. ``occ``: an Occluders whose ray count gets the rays the workers traced."""
@@ -161,30 +162,42 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
     busy = {}                       # conn -> (process, job index)
     idle = list(zip(conns, procs))
     given = yielded = done = 0
+
+    def dispatch():
+        nonlocal given
+        while idle and given < min(n, yielded + window):
+            conn, proc = idle.pop()
+            conn.send(given)
+            busy[conn] = (proc, given)
+            given += 1
+
     try:
         while yielded < n:
-            while idle and given < min(n, yielded + window):
-                conn, proc = idle.pop()
-                conn.send(given)
-                busy[conn] = (proc, given)
-                given += 1
+            dispatch()
             if poll is not None:
                 poll(done)
             ready = wait_ready(list(busy) + [p.sentinel for p, _ in busy.values()], 0.1)
+            got = []
             for conn in [c for c in ready if c in busy]:
                 proc, _ = busy.pop(conn)
                 try:
-                    i, ok, value, rays = conn.recv()
+                    got.append(conn.recv_bytes())
                 except EOFError:
                     raise SolverError("a worker process ended without its result (killed "
                                       "for lack of memory?)") from None
+                idle.append((conn, proc))
+            # the freed workers take their next jobs before the results are unpickled
+            # (an office cluster's result at depth 1 on a 16-office floor: 98 MB, 0.35 s
+            # to unpickle, while its worker waited)
+            dispatch()
+            for payload in got:
+                i, ok, value, rays = ForkingPickler.loads(payload)
                 if not ok:
                     raise value
                 if occ is not None:
                     occ.count_rays(rays)
                 results[i] = value
                 done += 1
-                idle.append((conn, proc))
             for conn, (proc, i) in list(busy.items()):
                 if not proc.is_alive() and not conn.poll():
                     raise SolverError(f"a worker process died solving part {i + 1} of {n} "

@@ -6,9 +6,11 @@ start and stop ``RAY_EPSILON`` (in unit-box units) short of their end points so 
 ray does not hit the surface it leaves or the one it reaches.
 
 Queries may come from several threads at once (:mod:`solver.parallel`): the scene is
-committed (built) by a first query in the constructor, and the ray count is kept under a
-lock. An ``Occluders`` pickles as its float32 triangles and is built again when unpickled
-(a cluster solved in a worker process comes back with its solution).
+committed (built) by a first query, under a lock, and the ray count is kept under it too.
+An ``Occluders`` pickles as its float32 triangles and is built again at its first query
+after it is unpickled (a cluster solved in a worker process comes back with its solution,
+which the caller seldom traces again: five BVH builds were 0.30 s of the 0.35 s of
+unpickling an office cluster's result on a 16-office floor).
 """
 from __future__ import annotations
 
@@ -32,27 +34,40 @@ class Occluders:
         self.count = len(tri)
         self.rays = 0
         self._verts = ((tri - self.centre) * self.scale).astype(np.float32) if len(tri) else None
-        self._build()
+        self._lock = threading.Lock()
+        self._built = False
+        self._scene = None
+        self._embree()
+
+    def _embree(self):
+        """The embree scene (None without triangles), built at the first call."""
+        if not self._built:
+            with self._lock:
+                if not self._built:
+                    self._build()
+        return self._scene
 
     def _build(self) -> None:
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
 
-        self._lock = threading.Lock()
-        self._scene = None
         if self._verts is not None:
             self._scene = rtcore_scene.EmbreeScene()
             self._mesh = TriangleMesh(self._scene, self._verts)
-            # the first query builds the BVH: do it here, not in two threads at once
+            # the first query builds the BVH: here, not in two threads at once
             self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32),
                             query="OCCLUDED")
+        self._built = True
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k not in ("_lock", "_scene", "_mesh")}
+        return {k: v for k, v in self.__dict__.items()
+                if k not in ("_lock", "_scene", "_mesh", "_built")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self._build()
+        self._lock = threading.Lock()
+        self._built = False
+        self._scene = None
 
     def count_rays(self, n: int) -> None:
         with self._lock:
@@ -70,7 +85,8 @@ class Occluders:
         surfaces they join after float32 rounding."""
         n = len(a)
         out = np.ones(n)
-        if self._scene is None or n == 0:
+        scene = self._embree()
+        if scene is None or n == 0:
             return out
         self.count_rays(n)
         ua, ub = self._to_unit(a), self._to_unit(b)
@@ -88,7 +104,7 @@ class Occluders:
         for s in range(0, len(idx), BATCH):
             j = idx[s:s + BATCH]
             o32, d32 = org[j].astype(np.float32), d[j].astype(np.float32)
-            hit = self._scene.run(o32, d32, dists=dist[j].astype(np.float32),
+            hit = scene.run(o32, d32, dists=dist[j].astype(np.float32),
                                   query="OCCLUDED")
             out[j] = (np.asarray(hit) < 0).astype(float)
         return out
@@ -99,13 +115,14 @@ class Occluders:
         closed object (the floor under a box standing on it)."""
         n = len(a)
         out = np.zeros(n, bool)
-        if self._scene is None or n == 0:
+        scene = self._embree()
+        if scene is None or n == 0:
             return out
         self.count_rays(n)
         org = self._to_unit(a) + (normal + direction) * RAY_EPSILON
         for s in range(0, n, BATCH):
             d = direction[s:s + BATCH]
-            res = self._scene.run(org[s:s + BATCH].astype(np.float32), d.astype(np.float32),
+            res = scene.run(org[s:s + BATCH].astype(np.float32), d.astype(np.float32),
                                   output=1)
             hit = np.asarray(res["primID"]) >= 0
             # a back face hit right at the start is float32 noise at a crease, not an
@@ -119,14 +136,15 @@ class Occluders:
         """(N,) float 1.0 where the ray from a (N,3) along unit direction escapes."""
         n = len(a)
         out = np.ones(n)
-        if self._scene is None or n == 0:
+        scene = self._embree()
+        if scene is None or n == 0:
             return out
         self.count_rays(n)
         org = self._to_unit(a) + direction * RAY_EPSILON
         if normal is not None:
             org = org + normal * RAY_EPSILON
         for s in range(0, n, BATCH):
-            hit = self._scene.run(org[s:s + BATCH].astype(np.float32),
+            hit = scene.run(org[s:s + BATCH].astype(np.float32),
                                   direction[s:s + BATCH].astype(np.float32), query="OCCLUDED")
             out[s:s + BATCH] = (np.asarray(hit) < 0).astype(float)
         return out

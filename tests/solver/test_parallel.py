@@ -5,10 +5,11 @@ Results come back in job order whatever the workers' speed; a job's exception is
 the caller; a worker that dies (as the kernel kills one out of memory) is a SolverError,
 not a hang; a batch loop yields in order while holding no more than its window of results,
 and the rays its workers trace are counted in the caller's Occluders; an exception from the
-caller's poll (the user's cancel) stops the workers at
-once. What a cluster solve hands back through the fork (its solution, rebuilt with its own
-embree scene) is tested in test_robustness (one and two workers, the same bake and the
-same values at arbitrary points).
+caller's poll (the user's cancel) stops the workers at once; a worker takes its next job
+while the caller unpickles its last result; an unpickled Occluders builds its embree scene
+at its first query. What a cluster solve hands back through the fork (its solution,
+rebuilt with its own embree scene) is tested in test_robustness (one and two workers, the
+same bake and the same values at arbitrary points).
 """
 from __future__ import annotations
 
@@ -75,14 +76,40 @@ def test_the_callers_poll_stops_the_workers():
 
 
 def test_occluders_pickle_as_their_triangles_and_trace_the_same():
+    """... and an unpickled one builds its embree scene at its first query only (most
+    solutions handed back are never traced again), once, whichever thread asks first."""
+    from concurrent.futures import ThreadPoolExecutor
     rng = np.random.default_rng(1)
     tri = rng.random((500, 1, 3)) + 0.05 * rng.standard_normal((500, 3, 3))
     occ = Occluders(tri)
     a, b = rng.random((20000, 3)), rng.random((20000, 3))
     again = pickle.loads(pickle.dumps(occ))
+    assert again._scene is None
     v = occ.segments_visible(a, b)
     assert 0 < v.mean() < 1
-    assert np.array_equal(v, again.segments_visible(a, b))
+    with ThreadPoolExecutor(2) as pool:
+        both = list(pool.map(lambda _: again.segments_visible(a, b), range(2)))
+    assert all(np.array_equal(v, w) for w in both)
+    assert again.rays == 2 * len(a)
+
+
+def _loaded_at(delay):
+    """Unpickles (in the caller) by sleeping ``delay`` s; returns when that ended."""
+    time.sleep(delay)
+    return time.perf_counter()
+
+
+class _SlowToUnpickle:
+    def __reduce__(self):
+        return _loaded_at, (0.5,)
+
+
+def test_a_free_worker_takes_its_next_job_before_the_caller_unpickles_the_result():
+    # one worker: job 1 can start only once the caller has read job 0's result; it must
+    # not wait until that result is unpickled (an office cluster's: 0.35 s)
+    out = forked_map(lambda j: (time.perf_counter(), _SlowToUnpickle()), [0, 1], 1)
+    (start0, loaded0), (start1, _) = out
+    assert start1 < loaded0 - 0.3
 
 
 def test_a_batch_loop_runs_in_processes_in_order_and_counts_their_rays():
