@@ -137,10 +137,11 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
     processes; results are pickled back. The processes inherit ``fn`` and ``jobs`` by the
     fork, so neither need pickle. A free worker takes the next job -- as soon as its
     result is read, before it is unpickled here --, unless that job is ``window`` or more
-    jobs ahead of the next result to yield (which bounds the results held here). ``poll(done)`` runs on the calling thread about every 0.1 s (progress, the
-    cancel check); an exception it raises -- or one a job raises, re-raised here -- stops
-    the workers at once. A worker that dies (killed for memory) is a SolverError, not a
-    hang. ``occ``: an Occluders whose ray count gets the rays the workers traced."""
+    jobs ahead of the next result to yield (which bounds the results held here).
+    ``poll(done)`` runs on the calling thread about every 0.1 s (progress, the cancel
+    check); an exception it raises -- or one a job raises, re-raised here -- stops the
+    workers at once. A worker that dies (killed for memory) is a SolverError, not a hang.
+    ``occ``: an Occluders whose ray count gets the rays the workers traced."""
     global _forked_jobs
     mp = multiprocessing.get_context("fork")
     n = len(jobs)

@@ -288,15 +288,24 @@ class Refiner:
         # output point's value spike (a floor's root reaching to a chair's wheel)
         r = np.sqrt(((H.centre[q[c]] - H.centre[p[c]]) ** 2).sum(1))
         c = c[r >= ROULETTE_FAR * (H.radius[p[c]] + H.radius[q[c]])]
-        # what a source partly inside a closed object passes on, probed here (the oracle
-        # took it for wholly exposed)
-        e0 = np.maximum(H.exposed_fraction(q[c]), H.MIN_EXPOSURE)
-        H.probe_exposure(q[c], self.occ, self.rng)
-        e1 = np.maximum(H.exposed_fraction(q[c]), H.MIN_EXPOSURE)
+        e0, e1 = self._probe_sources(q[c])
         prob = np.minimum(1.0, np.maximum(light[c] * e0 / e1 / (ROULETTE * self.eps),
                                           gain[c] / e1 / MAX_GAIN))
         W[c] = np.where(self.rng.random(len(c)) < prob, 1.0 / np.maximum(prob, 1e-300), 0.0)
         return W
+
+    def _probe_sources(self, q: np.ndarray, p: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """Probe the exposure of the sources q (and receivers p) not probed yet, here on
+        the calling thread (it writes H). Returns the sources' exposures (k,) before and
+        after, at least :attr:`Hierarchy.MIN_EXPOSURE`: a light the oracle estimated
+        before the probe (taking an unprobed source for wholly exposed, where a partly
+        enclosed one radiates B / e) is that light x e_before / e_after."""
+        H = self.H
+        e0 = np.maximum(H.exposed_fraction(q), H.MIN_EXPOSURE)
+        H.probe_exposure(q if p is None else np.concatenate([p, q]), self.occ, self.rng)
+        e1 = np.maximum(H.exposed_fraction(q), H.MIN_EXPOSURE)
+        return e0, e1
 
     def link_form_factors(self, p: np.ndarray, q: np.ndarray, code: np.ndarray,
                           light: np.ndarray | None = None
@@ -316,18 +325,14 @@ class Refiner:
         r2 = ((H.centre[q] - H.centre[p]) ** 2).sum(1)
         near = H.area[q] > NEAR_RATIO * np.pi * r2
         K = np.where(near, self.shadow_rays * NEAR_FACTOR, self.shadow_rays)
-        # both ends' exposures, here on the calling thread (it writes H); ``light`` took
-        # the source's exposure before its probe
-        e0 = H.exposure[q]
-        H.probe_exposure(np.concatenate([p, q]), self.occ, self.rng)
+        e0, e1 = self._probe_sources(q, p)
         if light is not None:
             # a link bringing its receiver less than the BF threshold (``light``: the
             # oracle's estimate, weighted as eps is) gets samples in proportion, at least
             # one: its visibility noise is (light)^2 V (1 - V) / samples, so no dim link's
             # share of the noise exceeds a bright one's (as the final gather's DIM_PAIR).
-            # A source partly inside a closed object radiates B / e: its light is what
-            # the probe found
-            light = light * e0 / H.exposure[q]
+            # (a partly enclosed source's light as its probe found it)
+            light = light * e0 / e1
             K = np.minimum(K, ray_counts(K * np.minimum(1.0, light / (DIM_LINK * self.eps))))
         # pieces of a fixed size, each with its own generator drawn here in order: the
         # result does not depend on how many threads evaluate them

@@ -35,15 +35,14 @@ class Occluders:
         self.rays = 0
         self._verts = ((tri - self.centre) * self.scale).astype(np.float32) if len(tri) else None
         self._lock = threading.Lock()
-        self._built = False
         self._scene = None
         self._embree()
 
     def _embree(self):
-        """The embree scene (None without triangles), built at the first call."""
-        if not self._built:
+        """The embree scene, built at the first call (None without triangles)."""
+        if self._scene is None and self._verts is not None:
             with self._lock:
-                if not self._built:
+                if self._scene is None:
                     self._build()
         return self._scene
 
@@ -51,22 +50,20 @@ class Occluders:
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
 
-        if self._verts is not None:
-            self._scene = rtcore_scene.EmbreeScene()
-            self._mesh = TriangleMesh(self._scene, self._verts)
-            # the first query builds the BVH: here, not in two threads at once
-            self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32),
-                            query="OCCLUDED")
-        self._built = True
+        scene = rtcore_scene.EmbreeScene()
+        self._mesh = TriangleMesh(scene, self._verts)
+        # the first query builds the BVH: here, under the lock, before another thread
+        # can see the scene
+        scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32),
+                  query="OCCLUDED")
+        self._scene = scene
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items()
-                if k not in ("_lock", "_scene", "_mesh", "_built")}
+        return {k: v for k, v in self.__dict__.items() if k not in ("_lock", "_scene", "_mesh")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._lock = threading.Lock()
-        self._built = False
         self._scene = None
 
     def count_rays(self, n: int) -> None:
@@ -104,8 +101,7 @@ class Occluders:
         for s in range(0, len(idx), BATCH):
             j = idx[s:s + BATCH]
             o32, d32 = org[j].astype(np.float32), d[j].astype(np.float32)
-            hit = scene.run(o32, d32, dists=dist[j].astype(np.float32),
-                                  query="OCCLUDED")
+            hit = scene.run(o32, d32, dists=dist[j].astype(np.float32), query="OCCLUDED")
             out[j] = (np.asarray(hit) < 0).astype(float)
         return out
 
@@ -123,7 +119,7 @@ class Occluders:
         for s in range(0, n, BATCH):
             d = direction[s:s + BATCH]
             res = scene.run(org[s:s + BATCH].astype(np.float32), d.astype(np.float32),
-                                  output=1)
+                            output=1)
             hit = np.asarray(res["primID"]) >= 0
             # a back face hit right at the start is float32 noise at a crease, not an
             # enclosure (whose walls are a macroscopic distance away)
@@ -145,6 +141,6 @@ class Occluders:
             org = org + normal * RAY_EPSILON
         for s in range(0, n, BATCH):
             hit = scene.run(org[s:s + BATCH].astype(np.float32),
-                                  direction[s:s + BATCH].astype(np.float32), query="OCCLUDED")
+                            direction[s:s + BATCH].astype(np.float32), query="OCCLUDED")
             out[s:s + BATCH] = (np.asarray(hit) < 0).astype(float)
         return out
