@@ -44,7 +44,7 @@ from typing import Sequence
 import numpy as np
 
 from .surfaces import (COPLANAR_COS, _CHUNK, _drop_straight_vertices, _plane_basis,
-                       find_regions)
+                       cdt_arrays, find_regions)
 
 MIN_ANGLE_DEG = 20.0        # Ruppert's provable bound is 20.7 degrees
 PLANE_REL_TOL = 1e-6        # footprint vertex off a region's plane, relative to the scene size
@@ -155,19 +155,15 @@ def _edge_keys(e: np.ndarray, n: int) -> np.ndarray:
 
 
 def _run_cdt(cdt, pts, segs, scale):
-    """CDT (output type 0: the convex hull triangulated) of points and segments; returns
-    the output points, faces, constraint segments and, per output point, its lowest input
-    point (-1: a new intersection point)."""
-    ov, oe, of, o_orig_v, o_orig_e, _ = cdt([tuple(p) for p in pts / scale], segs.tolist(), [],
-                                            0, CDT_EPS, True)
-    # mathutils returns float32 vectors: input points keep their float64 coordinates
-    ov = np.array([tuple(p) for p in ov], np.float64).reshape(-1, 2) * scale
-    src = np.array([min(o) if o else -1 for o in o_orig_v], np.int64)
+    """CDT of points and segments (:func:`solver.surfaces.cdt_arrays`); returns the output
+    points (input points keep their float64 coordinates), faces, constraint segments, the
+    input segments of each and, per output point, its lowest input point (-1: a new
+    intersection point)."""
+    ov, oe, of, o_orig_e, src = cdt_arrays(cdt, pts, segs, scale, CDT_EPS)
     ov[src >= 0] = pts[src[src >= 0]]
-    oe = np.array(oe, np.int64).reshape(-1, 2)
-    is_seg = np.array([bool(o) for o in o_orig_e], bool)
+    is_seg = np.fromiter(map(bool, o_orig_e), bool, len(o_orig_e))
     seg_orig = [o for o in o_orig_e if o]
-    return ov, np.array(of, np.int64).reshape(-1, 3), oe[is_seg], seg_orig, src
+    return ov, of, oe[is_seg], seg_orig, src
 
 
 def _exact_crossings(ov, src, oseg, seg_orig, pts, segs):
@@ -218,11 +214,30 @@ def _circumcentres(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return a + u, np.linalg.norm(u, axis=1)
 
 
-def _encroached_by(pts: np.ndarray, p: np.ndarray, segs: np.ndarray) -> np.ndarray:
-    """(q, s) bool: point q lies strictly inside segment s's diametral circle."""
+def _near_in_x(pts: np.ndarray, centre: np.ndarray, reach: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate pairs (point rows, centre rows): the points within ``reach`` (a little
+    widened) of each centre in x -- the points sorted by x, a range per centre -- so that
+    a test of the pairs costs what the close pairs do, not points x centres (1024
+    circumcentres x thousands of segments per pass on a 16-office floor)."""
+    order = np.argsort(pts[:, 0], kind="stable")
+    xs = pts[order, 0]
+    r = reach * (1.0 + 1e-6)
+    lo = np.searchsorted(xs, centre[:, 0] - r, side="left")
+    n = np.searchsorted(xs, centre[:, 0] + r, side="right") - lo
+    which = np.repeat(np.arange(len(centre)), n)
+    return order[np.repeat(lo - np.cumsum(n) + n, n) + np.arange(int(n.sum()))], which
+
+
+def _encroached_by(pts: np.ndarray, p: np.ndarray, segs: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (point rows, segment rows): point q lies strictly inside segment s's
+    diametral circle."""
     mid = 0.5 * (p[segs[:, 0]] + p[segs[:, 1]])
     r2 = 0.25 * ((p[segs[:, 1]] - p[segs[:, 0]]) ** 2).sum(1)
-    return ((pts[:, None, :] - mid) ** 2).sum(-1) < r2 * (1.0 - 1e-9)
+    q, seg = _near_in_x(pts, mid, np.sqrt(r2))
+    inside = ((pts[q] - mid[seg]) ** 2).sum(-1) < r2[seg] * (1.0 - 1e-9)
+    return q[inside], seg[inside]
 
 
 def _acute_apex(pts: np.ndarray, segs: np.ndarray) -> np.ndarray:
@@ -389,14 +404,19 @@ def _cut_region(origin, nrm, area, edges_v, vpos, polys, labels, cdt):
         if len(cand):
             pri = np.argsort(-rad, kind="stable")[:MAX_BATCH]
             c, rad = c[pri], rad[pri]
-            d = np.linalg.norm(c[:, None] - c[None], axis=-1)
-            clash = (d < CONFLICT * np.minimum(rad[:, None], rad[None])) & np.tri(
-                len(c), k=-1, dtype=bool)
-            c = c[~clash.any(1)]
+            # each within CONFLICT x the smaller radius of one of higher priority is left out
+            j, i = _near_in_x(c, c, CONFLICT * rad)
+            d = np.linalg.norm(c[i] - c[j], axis=-1)
+            clash = (j < i) & (d < CONFLICT * np.minimum(rad[i], rad[j]))
+            kept = np.ones(len(c), bool)
+            kept[i[clash]] = False
+            c = c[kept]
             # a circumcentre that encroaches a segment splits that segment instead
-            hits = _encroached_by(c, pts, segs)
-            split_rows = np.union1d(split_rows, np.flatnonzero((hits & splittable).any(0)))
-            ins = c[~hits.any(1) & _in_loops(c, ba, bb)]
+            hit_q, hit_s = _encroached_by(c, pts, segs)
+            split_rows = np.union1d(split_rows, np.unique(hit_s[splittable[hit_s]]))
+            free = np.ones(len(c), bool)
+            free[hit_q] = False
+            ins = c[free & _in_loops(c, ba, bb)]
         if not len(split_rows) and not len(ins):
             break
         # split segments at their midpoints, or on a power-of-two shell around their apex

@@ -23,6 +23,7 @@ degenerate     (n,) bool    zero-area (or non-finite-normal) input triangles, sk
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -256,6 +257,24 @@ def _seg_distance(pts: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def cdt_arrays(cdt, pts: np.ndarray, segs: np.ndarray, scale: float, eps: float):
+    """``mathutils.geometry.delaunay_2d_cdt`` (output type 0: the convex hull
+    triangulated) of 2-D points (p, 2) and constraint segments (s, 2), the points divided
+    by ``scale`` for it, as arrays: output points (q, 2) f8 times ``scale`` (mathutils
+    computes in float32), edges (e, 2) i8, faces (f, 3) i8, per edge its list of input
+    segments, and per output point its lowest input point (-1: a new crossing point)."""
+    ov, oe, of, o_orig_v, o_orig_e, _ = cdt((pts / scale).tolist(), segs.tolist(), [], 0,
+                                            eps, True)
+    src = np.fromiter((min(o) if o else -1 for o in o_orig_v), np.int64, len(o_orig_v))
+    return (_flat(ov, np.float64, 2) * scale, _flat(oe, np.int64, 2), _flat(of, np.int64, 3),
+            o_orig_e, src)
+
+
+def _flat(rows, dtype, width: int) -> np.ndarray:
+    """(k, width) array of k sequences of ``width`` numbers (the CDT's vectors, faces)."""
+    return np.fromiter(chain.from_iterable(rows), dtype, width * len(rows)).reshape(-1, width)
+
+
 def _triangulate_region(rtri, rnormal, rarea, edges_v, vpos, cdt):
     """CDT of one region's boundary plus Steiner points; returns (m, 3, 3) roots.
 
@@ -318,17 +337,13 @@ def _triangulate_region(rtri, rnormal, rarea, edges_v, vpos, cdt):
     vcoords = np.concatenate(verts)
     edges = np.concatenate(edges)
     scale = max(np.abs(vcoords).max(), 1e-300)
-    out_v, _, out_f, orig_v, _, _ = cdt([tuple(p) for p in vcoords / scale], edges.tolist(),
-                                        [], 0, 1e-12, True)
-    ov2 = np.array([tuple(p) for p in out_v]) * scale
+    ov2, _, of, _, src = cdt_arrays(cdt, vcoords, edges, scale, 1e-12)
     # lift to 3-D on the region's plane; boundary input vertices keep their exact positions
     # so that neighbouring regions still share them bit for bit
     ov3 = origin + ov2[:, 0:1] * u + ov2[:, 1:2] * v
     ov3 += (offset - (ov3 * nrm).sum(-1))[:, None] * nrm
-    src = np.array([min(o) if o else -1 for o in orig_v], dtype=np.int64)
     exact = (src >= 0) & (src < len(bpts))
     ov3[exact] = vpos[bv[src[exact]]]
-    of = np.array(out_f, dtype=np.int64).reshape(-1, 3)
     keep = _inside(ov2[of].mean(1), tris2, 1e-9)
     t3 = ov3[of[keep]]
     cr = (np.cross(t3[:, 1] - t3[:, 0], t3[:, 2] - t3[:, 0]) * nrm).sum(-1)
