@@ -446,11 +446,14 @@ def _sum_flux(*fs) -> dict:
 
 
 def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarray,
-           name: str, corners: np.ndarray | None = None) -> _Result:
+           name: str, corners: np.ndarray | None = None, head: int | None = None
+           ) -> _Result:
     """One hierarchical solve; ``own`` (n,) the rows whose corners and flux it reports,
     ``objects`` the rows whose escaping light it measures (for a shell proxy);
     ``corners`` the rows whose corners are gathered into ``H`` (default ``own``; a LOD
-    stand-in's changed faces are not: its members are gathered at their own points)."""
+    stand-in's changed faces are not: its members are gathered at their own points);
+    ``head``: the result covers the first rows only (``H`` and what ``evaluate`` takes):
+    a sub-scene's own rows come first, its occluder copies and fixed emitters after."""
     ctx.check()
     t0 = time.perf_counter()
     n = scene.n_triangles
@@ -468,6 +471,8 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
     flux = sol.flux(own) if own.any() else _sum_flux()
     esc = _escape(sol, objects) if objects.any() else np.zeros((6, 3))
     rep = sol.report
+    if head is not None and head < n:
+        H, sol = H[:head], sol.head(head)
     node = dict(name=name, kind="solve", surfaces=int(own.sum()),
                 seconds=time.perf_counter() - t0, phases=rep["phases"],
                 incident_W=np.asarray(flux["incident"]).tolist(),
@@ -636,8 +641,9 @@ def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np
     hiding the rest, so the light that leaves is B A, as in the environment's solve."""
     Hh = sol.hierarchy
     src = sol.root_source
-    keep = np.zeros(sol.scene.n_triangles, bool)
-    keep[:len(keep_rows)] = keep_rows          # rows past the caller's are its sources
+    # rows past the caller's are its sources (and past a trimmed solution's own rows)
+    keep = np.zeros(max(len(keep_rows), int(src.max(initial=-1)) + 1), bool)
+    keep[:len(keep_rows)] = keep_rows
     keep_root = np.zeros(len(src), bool)
     keep_root[src >= 0] = keep[src[src >= 0]]
     on = keep_root[Hh.root] & (Hh.B.max(1) > 0)
@@ -743,11 +749,13 @@ def _map(ctx: _Context, fn, jobs: list, size=None) -> list:
 
 
 def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
-                 name: str, cast_on: np.ndarray | None = None) -> _Result:
+                 name: str, cast_on: np.ndarray | None = None, head: int | None = None
+                 ) -> _Result:
     """Localise ``scene`` once (stages 1-6) and solve its parts; ``env`` (n,) its
     environment, ``cast_on`` the environment rows footprints fall on (all by default; a
     nested level's supports only: shadows elsewhere are in its environment solve, where
-    its sub-clusters occlude). A level without clusters is solved in one piece."""
+    its sub-clusters occlude); ``head`` as for :func:`_plain`. A level without clusters
+    is solved in one piece."""
     t0 = time.perf_counter()
     n = scene.n_triangles
     recv = _receiver(scene)
@@ -756,7 +764,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     sp = (split(scene, env, ctx.settings, ctx.phi, cast_on)
           if objects.any() and recv_env.any() else None)
     if sp is None or sp.n_clusters == 0:
-        return _plain(scene, ctx, recv, objects, name)
+        return _plain(scene, ctx, recv, objects, name, head=head)
     t_split = time.perf_counter() - t0
     c, label = sp.n_clusters, sp.label
 
@@ -787,7 +795,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     env_own[:n_p] = pc.label < 0
     env_obj = np.zeros(ne, bool)
     env_obj[:n_p] = is_object
-    res_env = _plain(env_scene, ctx, env_own, env_obj, name + "/environment")
+    res_env = _plain(env_scene, ctx, env_own, env_obj, name + "/environment", head=n_p)
     ctx.poll(f"{name}: environment solved")
 
     # 2. every cluster, with the environment's light as fixed emitters
@@ -861,12 +869,16 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                     sub, sub_own, sub_obj, nm = cluster_scene(k, fixed, scene.lights.take(sp.lights[:, k]), False)
         jobs.append((sub, sub_env, cast, sub_own, sub_obj, f"{name}/{k}", k))
 
+    def own_rows(k):
+        """Cluster k's sub-scene rows its results are read on: members, then pieces."""
+        return len(members[k]) + len(piece_of[k])
+
     def on_members(k, sub, sub_own, sub_obj, nm_):
         """Cluster k's plain solve as a result on its full-resolution members (in its
         worker: the projection and the members' gather are part of the cluster's solve)."""
         si = standins[k]
         if si is None:
-            return _plain(sub, ctx, sub_own, sub_obj, nm_)
+            return _plain(sub, ctx, sub_own, sub_obj, nm_, head=own_rows(k))
         corners = sub_own.copy()
         if not si.interpolated:  # the stand-in's own corners are not needed
             corners[:si.n_simplified] = False
@@ -876,7 +888,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     def run(job):
         sub, sub_env, cast, sub_own, sub_obj, nm_, k = job
         if sub_env is not None:
-            return _solve_level(sub, sub_env, depth - 1, ctx, nm_, cast)
+            return _solve_level(sub, sub_env, depth - 1, ctx, nm_, cast, head=own_rows(k))
         return on_members(k, sub, sub_own, sub_obj, nm_)
 
     results = _map(ctx, run, jobs, [int(j[3].sum()) for j in jobs])
@@ -902,7 +914,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             d_own = np.zeros(d_scene.n_triangles, bool)
             d_own[:ne] = env_own
             d_env = _plain(d_scene, ctx, d_own, np.zeros(d_scene.n_triangles, bool),
-                           f"{name}/coupling {rnd + 1}: environment")
+                           f"{name}/coupling {rnd + 1}: environment", head=n_p)
             env_total = _add(env_total, d_env, ne)
             rounds.append(dict(proxy_W=pf.tolist(), environment=d_env.node))
             if rnd == COUPLING_ROUNDS - 1:
@@ -972,6 +984,11 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                                pieces=int(len(piece_of[k])),
                                **({} if lod_info[k] is None else dict(lod=lod_info[k])))
                           for k, r in enumerate(results)])
+    if head is not None and head < n:
+        H = H[:head]
+        evaluate = replace(evaluate, label=label[:head], local=local[:head],
+                           where=where[:head], region_of=region_of[:head],
+                           tri=scene.triangles[:head])
     return _Result(H=H, evaluate=evaluate, flux=flux,
                    escape=res_env.escape + sum(r.escape for r in results), node=node)
 

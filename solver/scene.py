@@ -164,6 +164,11 @@ class SolverScene:
     def n_triangles(self) -> int:
         return int(self.triangles.shape[0])
 
+    def head(self, m: int) -> "SolverScene":
+        """The scene of its first ``m`` triangles (the same lights)."""
+        rows = {f.name: getattr(self, f.name)[:m] for f in fields(self) if f.name != "lights"}
+        return SolverScene(lights=self.lights, **rows)
+
     @staticmethod
     def build(triangles, rho=0.8, emission=0.0, emission_two_sided=True, object_id=0,
               material_id=0, baked=True, occluder=True, lights: Lights | None = None,

@@ -13,7 +13,7 @@ bright sources since.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -74,6 +74,14 @@ class Solution:
     root_region: np.ndarray
     root_source: np.ndarray  # (r,) input triangle a root was made from (-1: virtual emitter)
     report: dict
+
+    def head(self, m: int) -> "Solution":
+        """The solution on its first ``m`` input rows only (every root, element and link
+        kept): what a localised sub-solve hands back, whose caller evaluates its own rows,
+        the first, and not the occluder copies and fixed emitters after them (a 16-office
+        floor's cluster result: ~40,000 rows, ~3,000 its own)."""
+        return replace(self, scene=self.scene.head(m), corner_root=self.corner_root[:m],
+                       corner_bary=self.corner_bary[:m], degenerate=self.degenerate[:m])
 
     def _convert(self, root: np.ndarray, H: np.ndarray, output: str) -> np.ndarray:
         if output == "IRRADIANCE":
