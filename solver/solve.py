@@ -76,12 +76,15 @@ class Solution:
     report: dict
 
     def head(self, m: int) -> "Solution":
-        """The solution on its first ``m`` input rows only (every root, element and link
-        kept): what a localised sub-solve hands back, whose caller evaluates its own rows,
-        the first, and not the occluder copies and fixed emitters after them (a 16-office
-        floor's cluster result: ~40,000 rows, ~3,000 its own)."""
+        """The solution for evaluation on its first ``m`` input rows only: what a
+        localised sub-solve hands back, whose caller evaluates its own rows, the first,
+        and not the occluder copies and fixed emitters after them (a 16-office floor's
+        cluster result: ~40,000 rows, ~3,000 its own). Every root and element is kept,
+        and the links in the final gather (sorted by receiver); ``links``, the solve's
+        own list, is empty."""
         return replace(self, scene=self.scene.head(m), corner_root=self.corner_root[:m],
-                       corner_bary=self.corner_bary[:m], degenerate=self.degenerate[:m])
+                       corner_bary=self.corner_bary[:m], degenerate=self.degenerate[:m],
+                       links=Links())
 
     def _convert(self, root: np.ndarray, H: np.ndarray, output: str) -> np.ndarray:
         if output == "IRRADIANCE":
