@@ -7,7 +7,7 @@ One Jacobi iteration on the hierarchy:
   irradiance ``Hd`` stored where their links ended;
 - push: walk the levels top down, each element's total ``Ht = G + Ht[parent]``;
 - leaves: ``B = e Be + rho * Ht`` (a partly enclosed leaf's Ht already carries its
-  weight e);
+  weight e; a wholly enclosed one, e = 0, has B = 0);
 - pull: walk the levels bottom up, each parent's B = area-weighted mean of its 4 children.
 
 After convergence each element also gets the spread of the leaf radiosities below it
@@ -46,6 +46,12 @@ def solve_system(H: Hierarchy, links: Links, Hd: np.ndarray, tolerance: float,
     # the weight of its exposed fraction, and its emission is weighted the same, so B / e
     # is what its exposed part radiates (the light emitted inside stays inside)
     Be = H.Be * H.exposed_fraction()[:, None]
+    # a leaf wholly inside gathers nothing, here as in the leaves' gather: its B is 0, as
+    # the division by the exposure (at least MIN_EXPOSURE) assumes -- a refinement link
+    # that reached it would make it radiate rho H / MIN_EXPOSURE, and two such links both
+    # ways kept an office's sub-solve at the iteration cap (residual 0.2, gains rho F / e
+    # up to 17)
+    gathers = (H.exposed_fraction() > 0)[:, None]
     residual, it = np.inf, 0
     for it in range(1, max_iterations + 1):
         if tick is not None:
@@ -57,7 +63,7 @@ def solve_system(H: Hierarchy, links: Links, Hd: np.ndarray, tolerance: float,
         Ht = G
         for lev, par in pushes:
             Ht[lev] += Ht[par]
-        Bn = np.where(leaves[:, None], Be + H.rho * Ht, 0.0)
+        Bn = np.where(leaves[:, None], Be + H.rho * Ht * gathers, 0.0)
         for par, kids, w in pulls:
             Bn[par] = (Bn[kids] * w[..., None]).sum(1)
         scale = max(float(Bn.max()), 1e-300)

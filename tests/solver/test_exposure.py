@@ -38,6 +38,25 @@ def test_a_partly_enclosed_emitter_emits_from_its_exposed_part_only():
     np.testing.assert_allclose(H.B[0] / H.exposure[0], 2.0)
 
 
+def test_a_wholly_enclosed_leaf_gathers_nothing_and_the_iteration_converges():
+    """A leaf wholly inside a closed object has B = 0 even where a refinement link reaches
+    it: others divide its B by its exposure (at least MIN_EXPOSURE), so an unweighted
+    gather there would radiate rho H / 0.01, and links both ways with gain rho F / e of
+    45 would never converge (an office's sub-solve stopped at the iteration cap with a
+    residual of 0.2)."""
+    tri = np.array([[(0, 0, 0), (1, 0, 0), (0, 1, 0)], [(0, 0, 1), (0, 1, 1), (1, 0, 1)],
+                    [(2, 0, 0), (3, 0, 0), (2, 1, 0)]], float)
+    H = Hierarchy(tri, np.full((3, 3), 0.9), np.array([[0.0] * 3, [0.0] * 3, [1.0] * 3]),
+                  np.ones(3))
+    H.set_exposure(np.array([1]), np.array([0]), 16)      # row 1 wholly inside
+    links = Links(recv=np.array([0, 1, 0]), src=np.array([1, 0, 2]),
+                  F=np.array([0.5, 0.5, 0.2]), kernel=np.zeros(3))
+    _, iterations, residual = solve_system(H, links, np.zeros((3, 3)), 1e-9, 50)
+    assert residual < 1e-9 and iterations < 10
+    np.testing.assert_array_equal(H.B[1], 0.0)
+    np.testing.assert_allclose(H.B[0], 0.9 * 0.2 * 1.0)   # the emitter's light alone
+
+
 def test_a_near_point_gathers_from_the_source_elements_children():
     """A link accepted at a receiver element states the source's light on average; a point
     of that element can be much nearer one part of the source (a box's foot beside the
