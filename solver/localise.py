@@ -106,7 +106,7 @@ from .surfaces import _locate_corners, _row_ids, connected_components, find_regi
 from .visibility import Occluders
 
 FIXED_EMITTERS = 1024    # at most this many fixed emitters stand for a solved environment
-FIXED_EMITTER_ANGLE = 0.5   # ... each at most this size for its distance from the cluster
+FIXED_EMITTER_ANGLE = 1.0   # ... each at most this size for its distance from the cluster
 PROXY_GROWTH = 1e-2      # proxy boxes are grown by this fraction of their diagonal
 REST_TOL = 0.02          # an object rests on another within this fraction of the lower's height
 COUPLING_ROUNDS = 4      # at most this many environment <-> cluster exchanges after the first
@@ -637,8 +637,13 @@ def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np
     penumbra beside its footprint), far ones coarse. A cut by count alone (the deepest
     level with at most 32 elements) spread the bright floor's light over the dark floor
     beside the cluster: the chair's seat and back 2-3 % off the one-solve bake at
-    MEDIUM. The exposed part: an element partly under an object emits B / e, the object
-    hiding the rest, so the light that leaves is B A, as in the environment's solve."""
+    MEDIUM. At 1.0 rather than 0.5 (fewer, larger fixed emitters far from the cluster,
+    which its own refinement subdivides as sources where it needs to) a 16-office
+    floor's solve at depth 1 has 9 % fewer links and took 54.8 s against 61.9 s, the
+    same reflected flux; the chair's per-vertex RMS against the one-solve bake at MEDIUM
+    3.8 -> 4.0 %. The exposed part: an element partly under an object emits B / e, the
+    object hiding the rest, so the light that leaves is B A, as in the environment's
+    solve."""
     Hh = sol.hierarchy
     src = sol.root_source
     # rows past the caller's are its sources (and past a trimmed solution's own rows)
