@@ -45,13 +45,14 @@ def solve_system(H: Hierarchy, links: Links, Hd: np.ndarray, tolerance: float,
     # ... and emit only from it: a leaf partly inside a closed object gathers its light with
     # the weight of its exposed fraction, and its emission is weighted the same, so B / e
     # is what its exposed part radiates (the light emitted inside stays inside)
-    Be = H.Be * H.exposed_fraction()[:, None]
+    e = H.exposed_fraction()[:, None]
+    Be = H.Be * e
     # a leaf wholly inside gathers nothing, here as in the leaves' gather: its B is 0, as
     # the division by the exposure (at least MIN_EXPOSURE) assumes -- a refinement link
     # that reached it would make it radiate rho H / MIN_EXPOSURE, and two such links both
     # ways kept an office's sub-solve at the iteration cap (residual 0.2, gains rho F / e
     # up to 17)
-    gathers = (H.exposed_fraction() > 0)[:, None]
+    gathers = e > 0
     residual, it = np.inf, 0
     for it in range(1, max_iterations + 1):
         if tick is not None:
