@@ -6,8 +6,10 @@ One Jacobi iteration on the hierarchy:
   exposed fraction, :attr:`Hierarchy.exposure`), plus the analytic lights' direct
   irradiance ``Hd`` stored where their links ended;
 - push: walk the levels top down, each element's total ``Ht = G + Ht[parent]``;
-- leaves: ``B = e Be + rho * Ht`` (a partly enclosed leaf's Ht already carries its
-  weight e; a wholly enclosed one, e = 0, has B = 0);
+- leaves: ``B = e (Be + rho * Ht)``, ``e`` the leaf's exposed fraction: a leaf partly
+  inside a closed object emits and reflects from its exposed part only (its enclosed part
+  gets no light), so that ``B / e`` -- what a source radiates, above -- is what its
+  exposed part does; a wholly enclosed leaf, e = 0, has B = 0;
 - pull: walk the levels bottom up, each parent's B = area-weighted mean of its 4 children.
 
 After convergence each element also gets the spread of the leaf radiosities below it
@@ -42,17 +44,14 @@ def solve_system(H: Hierarchy, links: Links, Hd: np.ndarray, tolerance: float,
     B = H.B.copy()
     Ht = np.zeros((n, 3))
     exposed = H.exposure[src][:, None]  # sources radiate from their exposed part only
-    # ... and emit only from it: a leaf partly inside a closed object gathers its light with
-    # the weight of its exposed fraction, and its emission is weighted the same, so B / e
-    # is what its exposed part radiates (the light emitted inside stays inside)
+    # ... and a leaf emits and gathers with the weight of its exposed fraction, so that
+    # B / e is what its exposed part radiates (the light inside a closed object stays
+    # there). Unweighted, a leaf a tenth exposed radiated ten times its reflected light
+    # from that tenth; a wholly enclosed one (e = 0, divided by MIN_EXPOSURE) a hundred
+    # times, and two such links both ways kept an office's sub-solve at the iteration
+    # cap (residual 0.2, gains rho F / e up to 17)
     e = H.exposed_fraction()[:, None]
-    Be = H.Be * e
-    # a leaf wholly inside gathers nothing, here as in the leaves' gather: its B is 0, as
-    # the division by the exposure (at least MIN_EXPOSURE) assumes -- a refinement link
-    # that reached it would make it radiate rho H / MIN_EXPOSURE, and two such links both
-    # ways kept an office's sub-solve at the iteration cap (residual 0.2, gains rho F / e
-    # up to 17)
-    gathers = e > 0
+    Be, rho = H.Be * e, H.rho * e
     residual, it = np.inf, 0
     for it in range(1, max_iterations + 1):
         if tick is not None:
@@ -64,7 +63,7 @@ def solve_system(H: Hierarchy, links: Links, Hd: np.ndarray, tolerance: float,
         Ht = G
         for lev, par in pushes:
             Ht[lev] += Ht[par]
-        Bn = np.where(leaves[:, None], Be + H.rho * Ht * gathers, 0.0)
+        Bn = np.where(leaves[:, None], Be + rho * Ht, 0.0)
         for par, kids, w in pulls:
             Bn[par] = (Bn[kids] * w[..., None]).sum(1)
         scale = max(float(Bn.max()), 1e-300)

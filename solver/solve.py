@@ -323,7 +323,7 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
         x[part] = y[np.arange(len(pl)), d2.argmin(1)]
         w[part] = n_out / M
     owner = np.flatnonzero(w > 0)
-    x, w = x[owner], w[owner]
+    x = x[owner]
     root = H.root[leaves][owner]
     t = H.tri[root]
     bary = barycentric(x, t[:, 0], t[:, 1], t[:, 2])
@@ -336,10 +336,12 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
                  for i in range(3))
     keep = fv > 0
     links = Links(recv=leaves[owner[pp[keep]]], src=q[keep].astype(np.int64),
-                  F=(fv * w[pp])[keep], kernel=np.zeros(int(keep.sum())))
+                  F=fv[keep], kernel=np.zeros(int(keep.sum())))
+    # unweighted: solve_system weights a leaf's gather by its exposed fraction, which
+    # set_exposure made n_out / M for the partly enclosed ones (w)
     Hd = np.zeros((H.n, 3))
     for ch in range(3):
-        Hd[leaves, ch] = np.bincount(owner, direct[:, ch] * w, minlength=len(leaves))
+        Hd[leaves, ch] = np.bincount(owner, direct[:, ch], minlength=len(leaves))
     return solve_system(H, links, Hd, settings.residual_tolerance, settings.max_iterations,
                         tick)
 

@@ -38,6 +38,24 @@ def test_a_partly_enclosed_emitter_emits_from_its_exposed_part_only():
     np.testing.assert_allclose(H.B[0] / H.exposure[0], 2.0)
 
 
+def test_a_partly_enclosed_leaf_reflects_from_its_exposed_part_only():
+    """A leaf a quarter outside a closed object (the floor under a box's edge) gathers
+    with the weight of its exposed fraction, in every solve: B / exposure -- what a
+    source radiates to others -- is then rho H, the exposed part's reflected light, and
+    not 4 rho H (the main solve's unweighted gather had made such a floor element a
+    source 1 / e times too bright, which the refinement then subdivided around)."""
+    tri = np.array([[(0, 0, 0), (1, 0, 0), (0, 1, 0)], [(0, 0, 1), (0, 1, 1), (1, 0, 1)]],
+                   float)
+    H = Hierarchy(tri, np.array([[0.5] * 3, [0.0] * 3]), np.array([[0.0] * 3, [3.0] * 3]),
+                  np.ones(2))
+    H.set_exposure(np.array([0]), np.array([4]), 16)      # row 0 a quarter exposed
+    links = Links(recv=np.array([0]), src=np.array([1]), F=np.array([0.2]),
+                  kernel=np.zeros(1))
+    solve_system(H, links, np.zeros((2, 3)), 1e-12, 10)
+    np.testing.assert_allclose(H.B[0] / H.exposure[0], 0.5 * 0.2 * 3.0)
+    np.testing.assert_allclose(H.B[0], 0.25 * 0.5 * 0.2 * 3.0)
+
+
 def test_a_wholly_enclosed_leaf_gathers_nothing_and_the_iteration_converges():
     """A leaf wholly inside a closed object has B = 0 even where a refinement link reaches
     it: others divide its B by its exposure (at least MIN_EXPOSURE), so an unweighted
