@@ -46,9 +46,11 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
      area);
    - **coupling rounds** (block Jacobi): radiosity being linear in the emission, the
      environment's answer to the proxies is a separate, dim solve with the proxies as its
-     only sources, added to the first; its light, as fixed emitters, lights each cluster
-     again (a dim solve without the lights), whose new escaping light makes the next
-     proxies — until a round carries less than :data:`COUPLING_TOL` of the reflected
+     only sources, added to the first; its light and the *other* clusters' proxies, as
+     fixed emitters, light each cluster again (a dim solve without the lights) -- the
+     light one cluster sends another directly, not only by way of the environment (two
+     boxes facing each other had lost 10 % of their light) --, whose new escaping light
+     makes the next proxies — until a round carries less than :data:`COUPLING_TOL` of the reflected
      light, or :data:`COUPLING_ROUNDS`. A closed room needs the rounds (its walls and the
      objects in it bounce light back and forth); an open floor hardly any. A round
      solves again only the clusters its light reaches: the dimmest are left out while
@@ -914,8 +916,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                 break
             p_tri, p_L = zip(*[_proxy(sp.box_min[k], sp.box_max[k], r.escape) for k, r in new])
             base = _take(env_scene, np.arange(ne), emission=0.0)
-            d_scene, _ = _assemble([base, _new(np.concatenate(p_tri), np.concatenate(p_L),
-                                               -1)], Lights.empty())
+            d_scene, _ = _assemble([base, _new(np.concatenate(p_tri), np.concatenate(p_L), -1)],
+                                   Lights.empty())
             d_own = np.zeros(d_scene.n_triangles, bool)
             d_own[:ne] = env_own
             d_env = _plain(d_scene, ctx, d_own, np.zeros(d_scene.n_triangles, bool),
@@ -924,7 +926,17 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             rounds.append(dict(proxy_W=pf.tolist(), environment=d_env.node))
             if rnd == COUPLING_ROUNDS - 1:
                 break
-            fixed = [d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k]) for k in range(c)]
+            # each cluster is lit again by the environment's answer and, directly, by the
+            # other clusters' proxies: light one cluster sends another (offices side by
+            # side, each pair under the merge threshold) reaches it in this round rather
+            # than only by way of the environment
+            owner = np.repeat([k for k, _ in new], 12)
+            p_tri, p_L = np.concatenate(p_tri), np.concatenate(p_L)
+            fixed = []
+            for k in range(c):
+                t, L_ = d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k])
+                fixed.append((np.concatenate([t, p_tri[owner != k]]),
+                              np.concatenate([L_, p_L[owner != k]])))
             # the clusters this round's light hardly reaches are not solved again: the
             # dimmest, while their bounds on what they would receive sum to no more than
             # COUPLING_TOL of the reflected light (the rounds' own stopping rule)

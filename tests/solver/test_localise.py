@@ -141,6 +141,33 @@ def test_coupling_rounds_keep_a_closed_rooms_light():
     assert abs(coupled) < 0.05 and uncoupled < -0.2
 
 
+def test_coupling_carries_the_light_one_cluster_sends_another():
+    """Two white boxes 0.6 m apart, a small light between them above: two clusters, their
+    facing sides lighting each other. Each coupling round lights a cluster again with the
+    other clusters' proxies as well as the environment's answer: the localised solve keeps
+    the reflected light and the light on either box within 2 % of the hierarchical one
+    (carried only by way of the floor, the box-to-box light was lost: 9.6 % of the scene's
+    reflected light, 10 % of a box's)."""
+    from scenes.description import MeshObject, SceneDescription
+    from scenes.office import area_light, box, floor
+    from solver.geometry import normals_areas
+    objects = [floor("floor", -4, -4, 8, 8),
+               MeshObject("a", *box(-0.9, -0.3, -0.3, 0.3, 0.0, 1.2), rho=np.full(3, 0.9)),
+               MeshObject("b", *box(0.3, 0.9, -0.3, 0.3, 0.0, 1.2), rho=np.full(3, 0.9))]
+    light = area_light((0.0, 0.0, 1.6), (1.0, 0.0, 0.0), 0.3, 0.3, 300.0)
+    scene, _ = to_solver_scene(SceneDescription(objects=objects, lights=[light]))
+    st = SolverSettings.preset("DRAFT", recursion_depth=0)
+    hier, loc = solve(scene, st), solve_localised(scene, st)
+    assert loc.report["counts"]["clusters"] == 2
+    ratio = loc.flux()["reflected"].max() / hier.flux()["reflected"].max()
+    assert abs(ratio - 1) < 0.02
+    for oid in (1, 2):
+        rows = scene.object_id == oid
+        _, area = normals_areas(scene.triangles[rows])
+        on_box = [(s.corner_values()[rows].mean(1).max(1) * area).sum() for s in (hier, loc)]
+        assert abs(on_box[1] / on_box[0] - 1) < 0.02
+
+
 def test_an_open_floors_dim_coupling_round_leaves_out_what_it_hardly_reaches():
     """Four chairs on an open floor: the floor's answer to their proxies hardly reaches
     them, so the round leaves clusters out, their bounds summing to at most COUPLING_TOL
