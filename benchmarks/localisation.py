@@ -54,7 +54,8 @@ def main() -> None:
     ap.add_argument("--offices", type=int, nargs="*", default=[1, 2, 4, 8, 16])
     ap.add_argument("--max-hierarchical", type=int, default=14000,
                     help="skip HIERARCHICAL above this many surfaces (office x8, 13,418, "
-                         "took 186 s at DRAFT; office x16 670 s, over the issue's 10 min)")
+                         "took 118-186 s at DRAFT; office x16 535-670 s, about the issue's "
+                         "10 min: pass 30000 to run it, about 10 min more)")
     ap.add_argument("--depths", type=int, nargs="*", default=[0, 1],
                     help="recursion depths of LOCALISED to run")
     ap.add_argument("--noise", action="store_true",
