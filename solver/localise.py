@@ -50,12 +50,12 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
      fixed emitters, light each cluster again (a dim solve without the lights) -- the
      light one cluster sends another directly, not only by way of the environment (two
      boxes facing each other had lost 10 % of their light) --, whose new escaping light
-     makes the next proxies — until a round carries less than :data:`COUPLING_TOL` of the reflected
-     light, or :data:`COUPLING_ROUNDS`. A closed room needs the rounds (its walls and the
-     objects in it bounce light back and forth); an open floor hardly any. A round
-     solves again only the clusters its light reaches: the dimmest are left out while
-     their bounds on what they would receive (:func:`incident_bound`, unoccluded) sum to
-     no more than :data:`COUPLING_TOL` of the reflected light.
+     makes the next proxies — until a round carries less than :data:`COUPLING_TOL` of the
+     reflected light, or :data:`COUPLING_ROUNDS`. A closed room needs the rounds (its
+     walls and the objects in it bounce light back and forth); an open floor hardly any.
+     A round solves again only the clusters its light reaches: the dimmest are left out
+     while their bounds on what they would receive (:func:`incident_bound`, unoccluded)
+     sum to no more than :data:`COUPLING_TOL` of the reflected light.
 
    Every sub-solve refines against the whole scene's :class:`~solver.solve.Reference`, so
    each part gets the accuracy it would get in one solve.
@@ -914,10 +914,11 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             pf = sum((r.escape.sum(0) for _, r in new), np.zeros(3))
             if pf.max() <= COUPLING_TOL * reflected:
                 break
-            p_tri, p_L = zip(*[_proxy(sp.box_min[k], sp.box_max[k], r.escape) for k, r in new])
+            proxies = [_proxy(sp.box_min[k], sp.box_max[k], r.escape) for k, r in new]
+            owner = np.repeat([k for k, _ in new], [len(t) for t, _ in proxies])
+            p_tri, p_L = (np.concatenate(a) for a in zip(*proxies))
             base = _take(env_scene, np.arange(ne), emission=0.0)
-            d_scene, _ = _assemble([base, _new(np.concatenate(p_tri), np.concatenate(p_L), -1)],
-                                   Lights.empty())
+            d_scene, _ = _assemble([base, _new(p_tri, p_L, -1)], Lights.empty())
             d_own = np.zeros(d_scene.n_triangles, bool)
             d_own[:ne] = env_own
             d_env = _plain(d_scene, ctx, d_own, np.zeros(d_scene.n_triangles, bool),
@@ -930,8 +931,6 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             # other clusters' proxies: light one cluster sends another (offices side by
             # side, each pair under the merge threshold) reaches it in this round rather
             # than only by way of the environment
-            owner = np.repeat([k for k, _ in new], 12)
-            p_tri, p_L = np.concatenate(p_tri), np.concatenate(p_L)
             fixed = []
             for k in range(c):
                 t, L_ = d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k])

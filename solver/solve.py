@@ -308,7 +308,6 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     part = (inside > 0) & (inside < H.rays_cast[leaves])
     M = PARTLY_ENCLOSED_POINTS
     x = H.centre[leaves].copy()
-    w = np.where(inside > 0, 0.0, 1.0)      # weight of each leaf's one gather point
     if part.any():
         pl = leaves[part]
         y = points_at(H.tri[pl], sample_bary(len(pl), M, rng))           # (p, M, 3)
@@ -321,8 +320,9 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
         mean = (y * out[..., None]).sum(1) / np.maximum(n_out, 1)[:, None]
         d2 = np.where(out, ((y - mean[:, None]) ** 2).sum(-1), np.inf)
         x[part] = y[np.arange(len(pl)), d2.argmin(1)]
-        w[part] = n_out / M
-    owner = np.flatnonzero(w > 0)
+    # the leaves that gather: not wholly inside (their exposure e, n_out / M for the
+    # partly enclosed ones, is the weight solve_system gives their gather)
+    owner = np.flatnonzero(H.exposed_fraction(leaves) > 0)
     x = x[owner]
     root = H.root[leaves][owner]
     t = H.tri[root]
@@ -337,8 +337,6 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     keep = fv > 0
     links = Links(recv=leaves[owner[pp[keep]]], src=q[keep].astype(np.int64),
                   F=fv[keep], kernel=np.zeros(int(keep.sum())))
-    # unweighted: solve_system weights a leaf's gather by its exposed fraction, which
-    # set_exposure made n_out / M for the partly enclosed ones (w)
     Hd = np.zeros((H.n, 3))
     for ch in range(3):
         Hd[leaves, ch] = np.bincount(owner, direct[:, ch], minlength=len(leaves))
