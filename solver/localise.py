@@ -430,6 +430,19 @@ class _Result:
     solution: object = None  # the plain solve's solver.solve.Solution
 
 
+def _lit(H: np.ndarray, n: int) -> np.ndarray:
+    """(n,) the irradiance (W/m^2, brightest channel, mean of the corners) that the rows
+    of a coupling round's sub-scene (of ``n``) have from the solves before it, ``H``
+    (m,3,3) at the corners of its first m rows, for :func:`solver.solve.solve`'s ``lit``:
+    the round's light is dim, but what it must be accurate against is each receiver's
+    whole light (against its own, every receiver was at the dim floor and boosted
+    1 / DIM_FLOOR times)."""
+    out = np.zeros(n)
+    m = min(len(H), n)
+    out[:m] = H[:m].mean(1).max(1)
+    return out
+
+
 def _add(a: _Result, b: _Result, rows: int | None = None) -> _Result:
     """a + b (radiosity is linear in the emission): b solved the same first rows with
     other sources (``rows``: how many of b's rows are a's; the rest are its sources)."""
@@ -448,14 +461,15 @@ def _sum_flux(*fs) -> dict:
 
 
 def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarray,
-           name: str, corners: np.ndarray | None = None, head: int | None = None
-           ) -> _Result:
+           name: str, corners: np.ndarray | None = None, head: int | None = None,
+           lit: np.ndarray | None = None) -> _Result:
     """One hierarchical solve; ``own`` (n,) the rows whose corners and flux it reports,
     ``objects`` the rows whose escaping light it measures (for a shell proxy);
     ``corners`` the rows whose corners are gathered into ``H`` (default ``own``; a LOD
     stand-in's changed faces are not: its members are gathered at their own points);
     ``head``: the result covers the first rows only (``H`` and what ``evaluate`` takes):
-    a sub-scene's own rows come first, its occluder copies and fixed emitters after."""
+    a sub-scene's own rows come first, its occluder copies and fixed emitters after;
+    ``lit``: what a coupling round's rows already receive (:func:`_lit`)."""
     ctx.check()
     t0 = time.perf_counter()
     n = scene.n_triangles
@@ -466,7 +480,7 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
                        node=dict(name=name, kind="solve", surfaces=0, seconds=0.0),
                        fixed=_no_fixed)
     sol = solve(scene, ctx.settings, cancel=ctx.cancelled.is_set, reference=ctx.ref,
-                checks=False)
+                checks=False, lit=lit)
     H = np.zeros((n, 3, 3))
     rows = np.flatnonzero(own if corners is None else corners)
     H[rows] = np.pi * sol.corner_values("IRRADIANCE", rows)
@@ -880,17 +894,25 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
         """Cluster k's sub-scene rows its results are read on: members, then pieces."""
         return len(members[k]) + len(piece_of[k])
 
-    def on_members(k, sub, sub_own, sub_obj, nm_):
+    def on_members(k, sub, sub_own, sub_obj, nm_, lit=None):
         """Cluster k's plain solve as a result on its full-resolution members (in its
-        worker: the projection and the members' gather are part of the cluster's solve)."""
+        worker: the projection and the members' gather are part of the cluster's solve);
+        ``lit`` as for :func:`_plain`."""
         si = standins[k]
         if si is None:
-            return _plain(sub, ctx, sub_own, sub_obj, nm_, head=own_rows(k))
+            return _plain(sub, ctx, sub_own, sub_obj, nm_, head=own_rows(k), lit=lit)
         corners = sub_own.copy()
         if not si.interpolated:  # the stand-in's own corners are not needed
             corners[:si.n_simplified] = False
-        res = _plain(sub, ctx, sub_own, sub_obj, nm_, corners)
+        res = _plain(sub, ctx, sub_own, sub_obj, nm_, corners, lit=lit)
         return _on_full_mesh(res, si, scene.occluder[members[k]], ctx)
+
+    def cluster_lit(k, n_sub):
+        """What cluster k's sub-scene rows have from its solves so far (:func:`_lit`): a
+        stand-in's faces take the member each was made from; its pieces then none."""
+        si = standins[k]
+        H = results[k].H if si is None else results[k].H[si.source]
+        return _lit(H, n_sub)
 
     def run(job):
         sub, sub_env, cast, sub_own, sub_obj, nm_, k = job
@@ -922,7 +944,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             d_own = np.zeros(d_scene.n_triangles, bool)
             d_own[:ne] = env_own
             d_env = _plain(d_scene, ctx, d_own, np.zeros(d_scene.n_triangles, bool),
-                           f"{name}/coupling {rnd + 1}: environment", head=n_p)
+                           f"{name}/coupling {rnd + 1}: environment", head=n_p,
+                           lit=_lit(env_total.H[:n_p], d_scene.n_triangles))
             env_total = _add(env_total, d_env, ne)
             rounds.append(dict(proxy_W=pf.tolist(), environment=d_env.node))
             if rnd == COUPLING_ROUNDS - 1:
@@ -948,7 +971,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             rounds[-1].update(clusters_skipped=int(skip.sum()),
                               skipped_bound_W=float(bound[skip].sum()))
             djobs = [(k, cluster_scene(k, fixed[k], Lights.empty(), True)) for k in redo]
-            solved = _map(ctx, lambda kj: on_members(kj[0], *kj[1][:3], f"{name}/coupling"),
+            solved = _map(ctx, lambda kj: on_members(kj[0], *kj[1][:3], f"{name}/coupling",
+                                                     cluster_lit(kj[0], kj[1][0].n_triangles)),
                           djobs, [int(j[1][1].sum()) for j in djobs])
             new = list(zip(redo.tolist(), solved))
             for k, r in new:

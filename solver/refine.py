@@ -35,7 +35,8 @@ import numpy as np
 
 from .errors import Cancelled
 from .form_factors import (FULL, NONE, PARTIAL, facing, facing_grid,
-                           point_to_clipped_triangle, point_to_triangle)
+                           point_to_clipped_triangle, point_to_triangle,
+                           point_to_triangle_bound)
 from .geometry import points_at, sample_bary, sample_bary_pairs
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
@@ -72,19 +73,25 @@ class Links:
     V in [0, 1] the link's shadow rays found (F = W V x the unoccluded form factor; NaN
     for a dim link, whose few rays cannot tell) and the weight W >= 1 of a link that
     survived the roulette of negligible links (1 / its survival probability; F includes
-    it, the kernel does not, a gather that evaluates the link again multiplies by it)."""
+    it, the kernel does not, a gather that evaluates the link again multiplies by it).
+    ``bound``: the link was accepted on the bound of its form factor, without the exact
+    oracle; its kernel holds its shadow term only, and :meth:`Refiner.rerefine` adds the
+    bound, or the exact variation where the bound no longer suffices."""
 
-    FIELDS = ("recv", "src", "F", "kernel", "V", "W")
+    FIELDS = ("recv", "src", "F", "kernel", "V", "W", "bound")
     recv: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     src: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     F: np.ndarray = field(default_factory=lambda: np.zeros(0))
     kernel: np.ndarray = field(default_factory=lambda: np.zeros(0))
     V: np.ndarray = field(default_factory=lambda: np.zeros(0))
     W: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    bound: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
     def __post_init__(self) -> None:
         if len(self.W) != len(self.recv):
             self.W = np.ones(len(self.recv))
+        if len(self.bound) != len(self.recv):
+            self.bound = np.zeros(len(self.recv), bool)
 
     def __len__(self) -> int:
         return len(self.recv)
@@ -182,30 +189,29 @@ class Refiner:
         p, q, code = p[keep], q[keep], code[keep]
         if len(p) == 0:
             return p, q
-        cp, cq, npn, nqn, aq = H.centre[p], H.centre[q], H.normal[p], H.normal[q], H.area[q]
-        # exact unoccluded form factors from the receiver's centre and (slightly inset)
-        # corners to the source; the disk estimate is far off for large, near sources
-        pts = np.concatenate([cp[:, None], cp[:, None] + ORACLE_INSET * (H.tri[p] - cp[:, None])], 1)
-        F4 = np.empty((len(p), 4))
-        part = code == PARTIAL
-        F4[~part] = point_to_triangle(pts[~part], npn[~part], H.tri[q[~part]])
-        F4[part] = point_to_clipped_triangle(pts[part], npn[part], H.tri[q[part]], nqn[part])
-        Fc = F4[:, 0]
-        var = F4.max(1) - F4.min(1)
-        r2 = ((cq - cp) ** 2).sum(1)
-        src_term = Fc * np.minimum(1.0, aq / (np.pi * np.maximum(r2, 1e-300)))
         w = H.weight[p] * H.boost[p]
         # what the source's exposed part radiates (a floor element mostly under a box has
         # a small mean B, but its sliver at the box's foot is as bright as the floor)
         e_exp = H.exposure[q]
         wb = w * H.B[q].max(1) / e_exp
-        # the source's own variation: its size for its distance, and the spread of its
-        # solved radiosity (known after the first solve)
-        e_recv = wb * var
-        # ... and a source partly inside a closed object (a floor element under a box's
-        # edge) radiates from an uncertain part of itself
-        e_src = (wb * src_term + w * Fc * H.Brange[q]
-                 + wb * Fc * 2.0 * np.minimum(e_exp, 1.0 - e_exp))
+        # a pair whose error is under eps even with the bound of its form factor for
+        # every term below is accepted without the exact oracle at 4 points (on an
+        # office's solve 69 % of the pairs): its centre's form factor gives its light
+        Fb = self._bound(p, q)
+        sure = Fb * (wb * (1.0 + 2.0 * np.minimum(e_exp, 1.0 - e_exp))
+                     + w * H.Brange[q]) <= self.eps
+        F4 = np.empty((len(p), 4))
+        F4[~sure] = self._oracle(p[~sure], q[~sure], code[~sure])
+        F4[sure] = self._oracle(p[sure], q[sure], code[sure], 1)
+        Fc = F4[:, 0]
+        var, src_term = self._variation(p, q, F4)
+        # the receiver's variation (how badly a constant link misrepresents it); the
+        # source's own (its size for its distance, the spread of its solved radiosity
+        # once known) and, for a source partly inside a closed object (a floor element
+        # under a box's edge), that it radiates from an uncertain part of itself
+        e_recv = np.where(sure, 0.0, wb * var)
+        e_src = np.where(sure, 0.0, wb * src_term + w * Fc * H.Brange[q]
+                         + wb * Fc * 2.0 * np.minimum(e_exp, 1.0 - e_exp))
         min_p, min_q = self.at_min_area(p), self.at_min_area(q)
         self.ray_bytes = len(p) * self.shadow_rays * NEAR_FACTOR * RAY_BYTES
         if self._over_budget():
@@ -217,7 +223,9 @@ class Refiner:
         oi = np.flatnonzero(ok)
         Fm = F4.mean(1)[oi]
         light = wb[oi] * Fm
-        W = self.roulette(p[oi], q[oi], code[oi], light, H.rho[p[oi]].max(1) * Fm)
+        rho_p = H.rho[p[oi]].max(1)
+        W = self.roulette(p[oi], q[oi], code[oi], light, rho_p * Fm, wb[oi] * Fb[oi],
+                          rho_p * Fb[oi])
         dropped, live = oi[W == 0], W > 0
         oi, light, W = oi[live], light[live], W[live]
         # shadow rays for the others
@@ -229,10 +237,12 @@ class Refiner:
         redo = (wb[oi] * shadow > self.eps) & ~floor[oi]
         acc = oi[~redo]
         W = W[~redo]
-        kernel = np.maximum(np.maximum(var, src_term)[acc], shadow[~redo])
+        kernel = np.where(sure[acc], shadow[~redo],
+                          np.maximum(np.maximum(var, src_term)[acc], shadow[~redo]))
         # a dim link's few rays cannot say that its source is wholly visible or hidden
         V = np.where(K >= min(KNOWN_RAYS, self.shadow_rays), v, np.nan)[~redo]
-        self.links.extend(recv=p[acc], src=q[acc], F=F[~redo] * W, kernel=kernel, V=V, W=W)
+        self.links.extend(recv=p[acc], src=q[acc], F=F[~redo] * W, kernel=kernel, V=V, W=W,
+                          bound=sure[acc])
 
         rest = np.ones(len(p), bool)
         rest[acc] = False
@@ -252,8 +262,41 @@ class Refiner:
         new_q = np.concatenate([np.repeat(q[sp], 4), kq.ravel()])
         return new_p, new_q
 
+    def _bound(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """(k,) a bound on the form factor from every point of receiver p to source q."""
+        H = self.H
+        return point_to_triangle_bound(H.centre[p], H.normal[p], H.centre[q], H.radius[q],
+                                       H.area[q], H.normal[q], H.radius[p])
+
+    def _oracle(self, p: np.ndarray, q: np.ndarray, code: np.ndarray, points: int = 4
+                ) -> np.ndarray:
+        """(k, points) exact unoccluded form factors from the receiver's centre and
+        (slightly inset) corners to the source, the source clipped to the point's
+        hemisphere for PARTIAL pairs (the disk estimate is far off for large, near
+        sources); ``points``: the centre's only with 1."""
+        H = self.H
+        cp = H.centre[p][:, None]
+        pts = np.concatenate([cp, cp + ORACLE_INSET * (H.tri[p] - cp)], 1)[:, :points]
+        F4 = np.empty((len(p), points))
+        part = code == PARTIAL
+        F4[~part] = point_to_triangle(pts[~part], H.normal[p[~part]], H.tri[q[~part]])
+        F4[part] = point_to_clipped_triangle(pts[part], H.normal[p[part]], H.tri[q[part]],
+                                             H.normal[q[part]])
+        return F4
+
+    def _variation(self, p: np.ndarray, q: np.ndarray, F4: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """(k,) each, per unit source radiosity: the oracle's variation of the form factor
+        over the receiver, and the source's size term (its centre's form factor times
+        its area over pi r^2)."""
+        H = self.H
+        r2 = ((H.centre[q] - H.centre[p]) ** 2).sum(1)
+        src_term = F4[:, 0] * np.minimum(1.0, H.area[q] / (np.pi * np.maximum(r2, 1e-300)))
+        return F4.max(1) - F4.min(1), src_term
+
     def roulette(self, p: np.ndarray, q: np.ndarray, code: np.ndarray, light: np.ndarray,
-                 gain: np.ndarray) -> np.ndarray:
+                 gain: np.ndarray, light_max: np.ndarray, gain_max: np.ndarray
+                 ) -> np.ndarray:
         """Russian roulette on negligible links: (k,) weights, 0 for a pair dropped, 1 / its
         survival probability for a survivor, 1 for the others.
 
@@ -269,28 +312,35 @@ class Refiner:
         - The probability is at least the gain rho_p F / e_q (``gain``: rho_p F; e_q the
           source's exposure, probed here) over MAX_GAIN: no survivor passes on more than
           MAX_GAIN of its source's mean radiosity, so none feeds back into the iteration.
-        - Only wholly facing pairs play, ROULETTE_FAR times their radii's sum apart: the
-          oracle's estimate of the others is not trustworthy, and the gathers evaluate
-          a survivor again at every point of its receiver, times its weight (a floor
-          root reaching to a chair's wheel made single vertices spike; at MEDIUM the
-          chair's per-vertex RMS against the solve without roulette was 9.8 %, with
-          this rule 2.7 %, below the 2.9 % between two seeds -- both measured before
+        - Wholly facing pairs ROULETTE_FAR times their radii's sum apart play on the
+          oracle's estimate; the others (near, or straddling a plane), whose estimate is
+          not trustworthy, on their bound (``light_max``, ``gain_max``: light and gain
+          with the form factor's bound over the receiver), and only while that is under
+          ROULETTE x eps: the gathers evaluate a survivor again at every point of its
+          receiver, times its weight, and no point may then receive more than ROULETTE
+          x eps from it (a floor root reaching to a chair's wheel made single vertices
+          spike when such pairs played on the estimate; at MEDIUM the chair's per-vertex
+          RMS against the solve without roulette was 9.8 %, with the far rule alone
+          2.7 %, below the 2.9 % between two seeds -- both measured before
           :func:`sample_visibility`'s rule for inside points).
         - The gathers do not descend to a survivor's source's children for its weighted
           light (:meth:`FinalGather.transfer`): the links it stands for would not."""
         H = self.H
         W = np.ones(len(p))
-        c = np.flatnonzero((code == FULL) & (light < ROULETTE * self.eps))
+        lim = ROULETTE * self.eps
+        c = np.flatnonzero(light < lim)
         if len(c) == 0:
             return W
         # far apart for both sizes: every receiver point then sees the source within a
         # factor (FAR / (FAR - 1))^2 of the mean, so a survivor's weight cannot make one
         # output point's value spike (a floor's root reaching to a chair's wheel)
         r = np.sqrt(((H.centre[q[c]] - H.centre[p[c]]) ** 2).sum(1))
-        c = c[r >= ROULETTE_FAR * (H.radius[p[c]] + H.radius[q[c]])]
+        far = (code[c] == FULL) & (r >= ROULETTE_FAR * (H.radius[p[c]] + H.radius[q[c]]))
+        light, gain = np.where(far, light[c], light_max[c]), np.where(far, gain[c], gain_max[c])
+        keep = light < lim
+        c, light, gain = c[keep], light[keep], gain[keep]
         e0, e1 = self._probe_sources(q[c])
-        prob = np.minimum(1.0, np.maximum(light[c] * e0 / e1 / (ROULETTE * self.eps),
-                                          gain[c] / e1 / MAX_GAIN))
+        prob = np.minimum(1.0, np.maximum(light * e0 / e1 / lim, gain / e1 / MAX_GAIN))
         W[c] = np.where(self.rng.random(len(c)) < prob, 1.0 / np.maximum(prob, 1e-300), 0.0)
         return W
 
@@ -372,8 +422,23 @@ class Refiner:
         H, L = self.H, self.links
         e_exp = H.exposure[L.src]
         F = L.F / L.W      # a roulette survivor's own error, as in _step
-        err = H.weight[L.recv] * H.boost[L.recv] * (H.B[L.src].max(1) / e_exp * (
-            L.kernel + 2.0 * F * np.minimum(e_exp, 1.0 - e_exp)) + F * H.Brange[L.src])
+
+        def error(kernel):
+            return H.weight[L.recv] * H.boost[L.recv] * (H.B[L.src].max(1) / e_exp * (
+                kernel + 2.0 * F * np.minimum(e_exp, 1.0 - e_exp)) + F * H.Brange[L.src])
+
+        # a link accepted on its bound: the bound again, and where that no longer
+        # suffices the exact oracle, as _step would have computed it
+        b = np.flatnonzero(L.bound)
+        kernel = L.kernel.copy()
+        kernel[b] = np.maximum(kernel[b], self._bound(L.recv[b], L.src[b]))
+        b = b[error(kernel)[b] > eps]
+        if len(b):
+            p, q = L.recv[b], L.src[b]
+            var, src_term = self._variation(p, q, self._oracle(p, q, self.facing(p, q)))
+            L.kernel[b] = kernel[b] = np.maximum(L.kernel[b], np.maximum(var, src_term))
+            L.bound[b] = False
+        err = error(kernel)
         floor = self.at_min_area(L.recv) & self.at_min_area(L.src)
         redo = (err > eps) & ~floor
         p, q = L.recv[redo], L.src[redo]

@@ -345,12 +345,17 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
 
 
 def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=None,
-          cancel=None, reference: Reference | None = None, checks: bool = True) -> Solution:
+          cancel=None, reference: Reference | None = None, checks: bool = True,
+          lit: np.ndarray | None = None) -> Solution:
     """Solve ``scene``; see :mod:`solver` for the callbacks. Raises SolverError or Cancelled.
 
     ``reference`` overrides the scales of the thresholds (a localised sub-scene passes its
     whole scene's, so that every part is refined to the same absolute accuracy, and
-    ``checks=False``: a part may have nothing to bake, or only fixed emitters)."""
+    ``checks=False``: a part may have nothing to bake, or only fixed emitters).
+    ``lit`` (n,): the irradiance (W/m^2, brightest channel) each input row already has
+    from other solves that this one's light adds to (a localised coupling round's dim
+    re-solve): the dim floor's boost counts it, so that a receiver is refined for its
+    accuracy relative to its whole light, not to the coupling's alone."""
     settings = settings or SolverSettings()
     settings.validate()
     scene.validate()
@@ -449,10 +454,15 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
     # goes on until no root has newly become a bright source — a ceiling lit only by
     # bounced light is dark after pass 0 and becomes bright one bounce later.
     n_passes = settings.multigrid_passes + LAZY_LINK_PASSES
+    root_src = np.concatenate([src, np.full(len(v_tri), -1, np.int64)])
+    root_lit = np.zeros(nr)
+    if lit is not None:
+        root_lit[root_src >= 0] = np.asarray(lit, float)[root_src[root_src >= 0]]
     for it in range(n_passes):
         # relative accuracy where it is dark: a dim receiver's errors weigh up to
         # 1 / DIM_FLOOR times more (the eye, and a per-vertex comparison, see ratios)
-        H.boost = 1.0 / np.clip(_mean_irradiance(H, Ht) / b_ref, DIM_FLOOR, 1.0)
+        E = _mean_irradiance(H, Ht) + root_lit[H.root]
+        H.boost = 1.0 / np.clip(E / b_ref, DIM_FLOOR, 1.0)
         tick("link", (it + 1) / (n_passes + 1), f"re-refining, pass {it + 1}")
         if it < settings.multigrid_passes:
             p, q = ref.rerefine(eps)
@@ -493,5 +503,4 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
                     corner_root=corner_root, corner_bary=corner_bary, degenerate=degenerate,
                     root_rho=root_rho, root_Le=root_Le,
                     root_region=root_region,
-                    root_source=np.concatenate([src, np.full(len(v_tri), -1, np.int64)]),
-                    report=report.as_dict())
+                    root_source=root_src, report=report.as_dict())

@@ -339,3 +339,94 @@ def test_a_source_straddling_the_receivers_plane_keeps_its_mean_form_factor():
     F, Fu, K = ref.link_form_factors(p, q, np.full(4, PARTIAL))
     assert (Fu > 0).all() and (K >= 8).all()
     np.testing.assert_allclose(F, Fu, rtol=1e-12)
+
+
+def _refiner(tri, Le, rho=0.5, seed=3):
+    from solver.hierarchy import Hierarchy
+    from solver.refine import Refiner
+    n = len(tri)
+    H = Hierarchy(tri, np.full((n, 3), rho), np.pi * Le, np.ones(n))
+    return Refiner(H, Occluders(tri[:1] + 100.0), np.random.default_rng(seed), eps=1.0,
+                   min_area=1e-6, plane_tol=1e-9, shadow_rays=8, light_samples=4,
+                   tick=lambda *a: None)
+
+
+def test_pairs_accepted_on_the_form_factor_bound_are_the_ones_the_oracle_accepts(monkeypatch):
+    """A pair whose error is under eps with the bound of its form factor is accepted
+    without the exact oracle: the links, the elements and, once the sources brighten,
+    the links re-refinement sends back are the same as with the oracle everywhere (no
+    occlusion and no roulette here, so nothing random decides)."""
+    import solver.refine as refine
+    recv = grid(2, (0, 0, 0), (1, 0, 0), (0, 1, 0))                  # faces +z
+    near = grid(2, (0.1, 0.1, 0.4), (0, 0.8, 0), (0.8, 0, 0))        # faces -z, close
+    far = grid(6, (-2, -2, 4), (0, 5, 0), (5, 0, 0))                 # faces -z, far
+    tilt = np.array([[[1.2, 0, 0.1], [1.2, 1, 0.1], [1.5, 0.5, 0.6]]])  # straddles z = 0.1
+    tri = np.concatenate([recv, near, far, tilt])
+    n, nr = len(tri), len(recv)
+    Le = np.full((n, 3), 2.0)
+    Le[:nr] = 0.0
+    monkeypatch.setattr(refine, "ROULETTE", 0.0)
+    p = np.repeat(np.arange(nr), n - nr)
+    q = np.tile(np.arange(nr, n), nr)
+
+    def run(use_bound):
+        ref = _refiner(tri, Le)
+        if not use_bound:
+            ref._bound = lambda a, b: np.full(len(a), np.inf)
+        ref.refine_pairs(p, q)
+        L = ref.links
+        linked = sorted(zip(L.recv.tolist(), L.src.tolist()))
+        bound = int(L.bound.sum())
+        ref.H.B *= 40.0                         # brighter sources: some links too coarse
+        back = sorted(zip(*(a.tolist() for a in ref.rerefine(ref.eps))))
+        return linked, ref.H.n, bound, back, int(L.bound.sum())
+
+    linked, n_el, bound, back, still = run(True)
+    linked0, n_el0, bound0, back0, _ = run(False)
+    assert bound > len(linked) // 4 and bound0 == 0     # the bound did accept pairs
+    assert linked == linked0 and n_el == n_el0
+    assert back and back == back0
+    assert still < bound - len([b for b in back if b])  # some went to the exact oracle
+
+
+def test_near_negligible_pairs_play_roulette_on_the_bound_of_their_light(monkeypatch):
+    """Pairs too near for the oracle's estimate (closer than ROULETTE_FAR times their
+    radii) play the roulette when even the bound of their form factor over the receiver
+    makes their light negligible: fewer links, the same light in expectation, and no
+    survivor brings any point of its receiver more than ROULETTE x eps."""
+    import solver.refine as refine
+    recv = grid(3, (0, 0, 0), (1, 0, 0), (0, 1, 0))                  # 18, faces +z
+    dim = grid(12, (-0.1, -0.1, 0.6), (0, 1.2, 0), (1.2, 0, 0))      # 288 small, facing -z
+    tri = np.concatenate([recv, dim])
+    n, nr = len(tri), len(recv)
+    Le = np.zeros((n, 3))
+    Le[nr:] = 0.8 / np.pi        # B 0.8: light about half ROULETTE x eps by the bound
+    p = np.repeat(np.arange(nr), n - nr)
+    q = np.tile(np.arange(nr, n), nr)
+
+    def links(roulette):
+        monkeypatch.setattr(refine, "ROULETTE", roulette)
+        ref = _refiner(tri, Le, rho=0.05)   # gains rho F under MAX_GAIN
+        ref.refine_pairs(p, q)
+        return ref, ref.links
+
+    _, every = links(0.0)
+    ref, some = links(1.0 / 32)
+    H = ref.H
+
+    def near(a, b):
+        r = np.linalg.norm(H.centre[a] - H.centre[b], axis=1)
+        return r < refine.ROULETTE_FAR * (H.radius[a] + H.radius[b])
+
+    assert near(p, q).mean() > 0.6                  # most pairs are near
+    assert len(every) == len(p) and (every.W == 1).all()
+    played = near(some.recv, some.src)
+    assert played.sum() < 0.4 * near(p, q).sum() and (some.W[played] > 1).all()
+    # the receivers' light, within 3 sigma (a survivor's variance f^2 (W - 1))
+    sigma = np.sqrt(((some.W - 1) * (some.F / some.W) ** 2).sum()) / every.F.sum()
+    assert sigma < 0.03
+    assert some.F.sum() / every.F.sum() == pytest.approx(1.0, abs=3 * sigma)
+    # a near survivor's weighted light at any point of its receiver, by the bound
+    a, b = some.recv[played], some.src[played]
+    peak = some.W[played] * H.B[b].max(1) * ref._bound(a, b)   # weight 1, boost 1
+    assert peak.max() <= refine.ROULETTE * ref.eps * (1 + 1e-9)

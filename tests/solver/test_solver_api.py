@@ -123,3 +123,38 @@ def test_domain_errors_say_what_to_fix():
     bad[0, 0, 0] = np.nan
     with pytest.raises(SolverError, match="non-finite"):
         SolverScene.build(bad)
+
+
+def test_a_dim_solve_is_refined_for_its_receivers_whole_light():
+    """A localised coupling round solves a dim light alone (radiosity is linear in the
+    emission) and adds it to what its receivers already have. Refined against its own
+    light, every receiver is at the dim floor and weighs 1 / DIM_FLOOR times more; with
+    ``lit`` (what the rows already receive) the weight is the whole light's, and the dim
+    solve needs fewer elements for the same accuracy relative to it (its own light may
+    then be off by more than the threshold's share of itself: 0.23 against 0.28 W here,
+    0.29 W at HIGH -- a fifth of a percent of the receivers' whole light)."""
+    from solver.solve import DIM_FLOOR, Reference
+    floor = grid(4, (0, 0, 0), (4, 0, 0), (0, 4, 0))                    # faces +z
+    wall = grid(4, (0, 4, 0), (4, 0, 0), (0, 0, 2))                     # faces -y
+    lamp = grid(1, (1.5, 1.5, 1.0), (0, 1, 0), (1, 0, 0))                # faces -z
+    T = np.concatenate([floor, wall, lamp])
+    n_r = len(floor) + len(wall)
+    Le = np.zeros((len(T), 3))
+    Le[n_r:] = 0.3 / np.pi                                               # a dim light
+    sc = SolverScene.build(T, rho=np.r_[np.full(n_r, 0.7), np.zeros(len(lamp))][:, None]
+                           * np.ones(3), emission=Le, emission_two_sided=False,
+                           object_id=np.r_[np.zeros(n_r), np.ones(len(lamp))],
+                           baked=np.r_[np.ones(n_r), np.zeros(len(lamp))].astype(bool))
+    ref = Reference(b_ref=2.0, area=24.0)      # the whole scene's: this light is dim in it
+    st = SolverSettings.preset("DRAFT")
+    alone = solve(sc, st, reference=ref, checks=False)
+    lit = solve(sc, st, reference=ref, checks=False,
+                lit=np.r_[np.full(n_r, ref.b_ref), np.zeros(len(lamp))])
+    recv = alone.hierarchy.rho.max(1) > 0
+    assert np.allclose(alone.hierarchy.boost[recv], 1.0 / DIM_FLOOR)
+    assert np.allclose(lit.hierarchy.boost[lit.hierarchy.rho.max(1) > 0], 1.0)
+    n_alone, n_lit = (s.report["counts"]["elements"] for s in (alone, lit))
+    assert n_lit < n_alone
+    # the same light within 1 % of the receivers' whole light (lit x area: 48 W)
+    a, b = (s.flux()["incident"].max() for s in (alone, lit))
+    assert abs(b - a) < 0.01 * ref.b_ref * 24.0
