@@ -9,14 +9,19 @@ receivers and analytic lights. One step evaluates the whole batch:
    the fix of §3.3 / Figure 3.6: their variation (how badly a constant link misrepresents
    the receiver) and the source's size relative to its distance (how much the source's own
    radiosity may vary), each times the source's radiosity and the receiver's weight:
-   ``err = w_p B_q max(F_max - F_min, F_pq min(1, A_q / (pi r^2)))`` (BF refinement);
+   ``err = w_p B_q max(F_max - F_min, F_pq min(1, A_q / (pi r^2)))`` (BF refinement).
+   A pair whose error is under eps with every form factor at its bound over the receiver
+   (:func:`form_factors.point_to_triangle_bound`, a few dot products) is accepted
+   first, with its centre's form factor only; its link is marked ``bound`` and
+   :meth:`Refiner.rerefine` computes the exact variation once the bound no longer holds;
 3. pairs under ``eps`` (or with both elements at the minimum area) get K jittered shadow
    rays -- a dim pair, bringing its receiver less than ``eps`` (:data:`DIM_LINK`), K
    times that fraction, at least one (on a 16-office floor's cluster solve: 2.7 -> 1.1 s
    of link form factors, and a 4-office floor's solves 5.5 -> 2.7 M samples once pairs
    with a partly enclosed end were let in); one bringing less than ROULETTE x
    eps first plays Russian roulette (:meth:`Refiner.roulette`: it survives with a
-   probability in proportion to its light and carries the inverse as its weight). A
+   probability in proportion to its light -- for a near pair, its light's bound -- and
+   carries the inverse as its weight). A
    partly visible pair whose shadow error ``w_p B_q F 2 min(v, 1 - v)`` is over ``eps``
    is refined too (shadow edges), the others become links with the ray-cast form factor;
 4. the rest split the element responsible (the receiver when its variation dominates, the

@@ -70,8 +70,9 @@ def test_localised_per_vertex_within_5_percent_of_hierarchical_at_draft(one_chai
 
 
 def test_localised_per_vertex_within_5_percent_of_hierarchical():
-    """At the default quality (MEDIUM): 3.6 % (HIERARCHICAL with another seed: 2.9 %), the
-    localised solve about 5x faster. Total reflected flux as at DRAFT."""
+    """At the default quality (MEDIUM): 3.6 % (HIERARCHICAL with another seed: 2.9 %; with
+    fixed emitters twice as coarse, FIXED_EMITTER_ANGLE 2: 4.5 %). Total reflected flux
+    as at DRAFT."""
     scene, _ = to_solver_scene(chairs_scene(1, seed=1))
     st = SolverSettings.preset("MEDIUM", threads=2)
     hier, loc = solve(scene, st), solve_localised(scene, st)
