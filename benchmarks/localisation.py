@@ -11,9 +11,10 @@ log(surfaces) per method (the target: LOCALISED <= 1.1 from 550 to 26,833 surfac
     python benchmarks/localisation.py --chairs 1 2 --offices       # a quick look
     python benchmarks/localisation.py --preset MEDIUM --chairs 1 --offices --noise
 
-HIERARCHICAL is skipped on scenes larger than ``--max-hierarchical`` surfaces (it grows
-quadratically; the issue allows 10 minutes); the speed-up of each LOCALISED depth is printed
-at the largest scene it ran on (the issue's target: >= 5x there).
+HIERARCHICAL is cancelled once it has run ``--hierarchical-limit`` seconds (the issue's 10
+minutes), and not run on the larger scenes after that one (it grows faster than linearly);
+``--max-hierarchical`` skips it by size instead. The speed-up of each LOCALISED depth is
+printed at the largest scene where HIERARCHICAL finished (the issue's target: >= 5x there).
 """
 from __future__ import annotations
 
@@ -31,16 +32,19 @@ import bpy  # noqa: E402,F401  (mathutils, for the CDT, exists only after `impor
 
 from scenes.description import to_solver_scene  # noqa: E402
 from scenes.office import chairs_scene, office_scene  # noqa: E402
-from solver import SolverSettings, solve, solve_localised  # noqa: E402
+from solver import Cancelled, SolverSettings, solve, solve_localised  # noqa: E402
 
 PHASES = ("cluster", "localise", "link", "solve", "evaluate")
 CONTACT = 0.01  # m: object corners this close above the floor are contact points
 
 
-def run(scene, settings, method):
+def run(scene, settings, method, limit=None):
+    """Bake ``scene`` with ``method``: (solution, corner values, seconds); ``limit``: cancel
+    HIERARCHICAL after this many seconds (raises Cancelled)."""
     t0 = time.perf_counter()
     if method == "HIERARCHICAL":
-        sol = solve(scene, settings)
+        late = None if limit is None else (lambda: time.perf_counter() - t0 > limit)
+        sol = solve(scene, settings, cancel=late)
     else:
         sol = solve_localised(scene, settings)
     values = sol.corner_values("IRRADIANCE")  # the final gather is part of the bake
@@ -52,10 +56,11 @@ def main() -> None:
     ap.add_argument("--preset", default="DRAFT")
     ap.add_argument("--chairs", type=int, nargs="*", default=[1, 2, 4, 8])
     ap.add_argument("--offices", type=int, nargs="*", default=[1, 2, 4, 8, 16])
-    ap.add_argument("--max-hierarchical", type=int, default=14000,
-                    help="skip HIERARCHICAL above this many surfaces (office x8, 13,418, "
-                         "took 118-186 s at DRAFT; office x16 535-670 s, about the issue's "
-                         "10 min: pass 30000 to run it, about 10 min more)")
+    ap.add_argument("--max-hierarchical", type=int, default=10 ** 9,
+                    help="skip HIERARCHICAL above this many surfaces (default: none)")
+    ap.add_argument("--hierarchical-limit", type=float, default=600.0,
+                    help="cancel HIERARCHICAL after this many seconds, and skip it on the "
+                         "larger scenes (default: the issue's 10 minutes)")
     ap.add_argument("--depths", type=int, nargs="*", default=[0, 1],
                     help="recursion depths of LOCALISED to run")
     ap.add_argument("--noise", action="store_true",
@@ -77,17 +82,26 @@ def main() -> None:
     print(head)
     times: dict[str, list] = {m: [] for m, _ in methods if "seed" not in m}
     seconds: dict[tuple, tuple] = {}     # (scene, method) -> (surfaces, seconds)
+    too_slow = False                     # HIERARCHICAL was cancelled on a smaller scene
     for name, desc in scenes:
         scene, _ = to_solver_scene(desc)
         n = scene.n_triangles
         ref = None
         for method, extra in methods:
-            if method.startswith("HIER") and n > args.max_hierarchical:
-                print(f"{name:12s} {n:8d} {method:13s}  skipped (> {args.max_hierarchical})")
+            if method.startswith("HIER") and (n > args.max_hierarchical or too_slow):
+                why = (f"> {args.max_hierarchical} surfaces" if n > args.max_hierarchical
+                       else f"a smaller scene took over {args.hierarchical_limit:g} s")
+                print(f"{name:12s} {n:8d} {method:13s}  skipped ({why})")
                 continue
             st = SolverSettings.preset(args.preset, **extra)
-            sol, values, sec = run(scene, st, "LOCALISED" if method.startswith("LOC")
-                                   else "HIERARCHICAL")
+            try:
+                sol, values, sec = run(scene, st, "LOCALISED" if method.startswith("LOC")
+                                       else "HIERARCHICAL", args.hierarchical_limit)
+            except Cancelled:
+                print(f"{name:12s} {n:8d} {method:13s}  cancelled after "
+                      f"{args.hierarchical_limit:g} s", flush=True)
+                too_slow = True
+                continue
             rep = sol.report
             ph = rep["phases"]
             c = rep["counts"]
