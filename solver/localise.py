@@ -53,8 +53,9 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
      makes the next proxies — until a round carries less than :data:`COUPLING_TOL` of the
      reflected light, or :data:`COUPLING_ROUNDS`. A round's dim solve is refined for its
      receivers' whole light, what the solves before it gave them (:func:`_lit`,
-     :func:`solver.solve.solve`'s ``lit``), not as if its own dim light were all. A closed room needs the rounds (its
-     walls and the objects in it bounce light back and forth); an open floor hardly any.
+     :func:`solver.solve.solve`'s ``lit``), not as if its own dim light were all. A
+     closed room needs the rounds (its walls and the objects in it bounce light back
+     and forth); an open floor hardly any.
      A round solves again only the clusters its light reaches: the dimmest are left out
      while their bounds on what they would receive (:func:`incident_bound`, unoccluded)
      sum to no more than :data:`COUPLING_TOL` of the reflected light.

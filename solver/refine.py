@@ -65,6 +65,17 @@ RAY_BYTES = 160       # working memory per shadow ray of a batch: 2 points (x, y
 CONTACT_LEVELS = 2    # levels below the minimum area for elements along a contact line
 
 
+def bf_error(w: np.ndarray, wb: np.ndarray, e: np.ndarray, brange: np.ndarray,
+             kernel: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(k,) the oracle's error of pairs or links from the source's side: ``w`` the
+    receiver's weight (x boost), ``wb`` that times what the source's exposed part
+    radiates (B / e), ``e`` the source's exposure, ``brange`` the spread of its solved
+    radiosity, ``kernel`` the form factor's variation term, ``F`` the form factor:
+    ``wb (kernel + 2 F min(e, 1 - e)) + w F brange`` -- its size or variation, the part
+    of it inside a closed object being uncertain, and its own radiosity's spread."""
+    return wb * (kernel + 2.0 * F * np.minimum(e, 1.0 - e)) + w * F * brange
+
+
 def ray_counts(budget: np.ndarray) -> np.ndarray:
     """Shadow rays per pair from a (fractional) budget: the nearest power of two, at least
     one (few distinct counts, so the pairs trace in a few array batches)."""
@@ -203,11 +214,11 @@ class Refiner:
         # every term below is accepted without the exact oracle at 4 points (on an
         # office's solve 69 % of the pairs): its centre's form factor gives its light
         Fb = self._bound(p, q)
-        sure = Fb * (wb * (1.0 + 2.0 * np.minimum(e_exp, 1.0 - e_exp))
-                     + w * H.Brange[q]) <= self.eps
+        sure = bf_error(w, wb, e_exp, H.Brange[q], Fb, Fb) <= self.eps
         F4 = np.empty((len(p), 4))
         F4[~sure] = self._oracle(p[~sure], q[~sure], code[~sure])
-        F4[sure] = self._oracle(p[sure], q[sure], code[sure], 1)
+        F4[sure] = self._oracle(p[sure], q[sure], code[sure], 1)  # in all 4 columns: the
+        # sure pairs' mean form factor (their light) is the centre's, their variation 0
         Fc = F4[:, 0]
         var, src_term = self._variation(p, q, F4)
         # the receiver's variation (how badly a constant link misrepresents it); the
@@ -215,8 +226,7 @@ class Refiner:
         # once known) and, for a source partly inside a closed object (a floor element
         # under a box's edge), that it radiates from an uncertain part of itself
         e_recv = np.where(sure, 0.0, wb * var)
-        e_src = np.where(sure, 0.0, wb * src_term + w * Fc * H.Brange[q]
-                         + wb * Fc * 2.0 * np.minimum(e_exp, 1.0 - e_exp))
+        e_src = np.where(sure, 0.0, bf_error(w, wb, e_exp, H.Brange[q], src_term, Fc))
         min_p, min_q = self.at_min_area(p), self.at_min_area(q)
         self.ray_bytes = len(p) * self.shadow_rays * NEAR_FACTOR * RAY_BYTES
         if self._over_budget():
@@ -427,10 +437,10 @@ class Refiner:
         H, L = self.H, self.links
         e_exp = H.exposure[L.src]
         F = L.F / L.W      # a roulette survivor's own error, as in _step
+        w, Bq = H.weight[L.recv] * H.boost[L.recv], H.B[L.src].max(1) / e_exp
 
         def error(kernel):
-            return H.weight[L.recv] * H.boost[L.recv] * (H.B[L.src].max(1) / e_exp * (
-                kernel + 2.0 * F * np.minimum(e_exp, 1.0 - e_exp)) + F * H.Brange[L.src])
+            return bf_error(w, w * Bq, e_exp, H.Brange[L.src], kernel, F)
 
         # a link accepted on its bound: the bound again, and where that no longer
         # suffices the exact oracle, as _step would have computed it
