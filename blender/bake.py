@@ -32,6 +32,7 @@ import numpy as np
 
 from ..properties import scene_settings, solver_settings
 from ..solver import Cancelled, SolverError, solve, solve_localised
+from ..solver.parallel import STALL_SECONDS, stalled_workers
 from . import lightmap
 from .extract import ExtractError, check_bakeable, extract
 from .lightmap import LightmapError
@@ -125,6 +126,7 @@ class BakeJob:
         self._thread: threading.Thread | None = None
         self._solved = None          # (solution, values) or an exception, from the solve
         self._t_start = time.perf_counter()
+        self._stalled0 = stalled_workers()
 
     # ------------------------------------------------------------------ state
     @property
@@ -366,8 +368,14 @@ class BakeJob:
             "counts": counts,
             "seconds_total": time.perf_counter() - self._t_start,
             "meshes": [{"mesh": t.mesh.name, "users": t.users} for t in ex.targets],
-            "warnings": ex.warnings,
+            "warnings": list(ex.warnings),
         }
+        stalled = stalled_workers() - self._stalled0
+        if stalled:
+            report["warnings"].append(
+                f"{stalled} worker process(es) stopped (no CPU time for {STALL_SECONDS:.0f} s) "
+                "and their parts were computed in Blender's own process: the bake is "
+                "complete, only slower")
         if files:
             report["files"] = files
         if info:

@@ -15,6 +15,14 @@ One rule keeps the machine from being over-subscribed: a thread or process that 
 already a worker (a localised cluster solve, :func:`solver.localise._map`) runs its own
 loops in line.
 
+A fork copies only the forking thread: a lock that another thread of the process (Blender's,
+a library's pool) held at that instant stays held in the child, which then waits for it
+forever. Such a worker sleeps: its CPU time stops. A busy worker whose CPU time has not
+moved for :data:`STALL_SECONDS` is killed and its job is computed in the calling process
+instead (the same result: jobs are deterministic), and :func:`stalled_workers` counts it
+for the bake's report. CPU time is read from ``/proc`` (Linux); where there is none, a
+worker is only watched for dying.
+
 Results never depend on the worker count: each batch gets its own random generator,
 seeded from the caller's seed and the batch's index (:func:`batch_rng`), and results come
 back in batch order.
@@ -22,7 +30,9 @@ back in batch order.
 from __future__ import annotations
 
 import multiprocessing
+import os
 import threading
+import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from multiprocessing.connection import wait as wait_ready
@@ -36,6 +46,24 @@ _worker = threading.local()
 CAN_FORK = "fork" in multiprocessing.get_all_start_methods()
 FORK_MIN_ITEMS = 8    # batch loops this long run in processes (a fork costs ~15 ms)
 _forked_jobs = None   # (fn, jobs, occ) of the map starting its workers: they inherit it
+STALL_SECONDS = 60.0  # a busy worker whose CPU time stands still this long is stuck
+_stalled = 0          # workers replaced so far in this process (stalled_workers)
+_TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def stalled_workers() -> int:
+    """How many stuck workers this process has replaced so far (see the module's note)."""
+    return _stalled
+
+
+def _cpu_seconds(pid: int) -> float | None:
+    """User + system CPU seconds of process ``pid`` (None where /proc does not tell)."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            fields = f.read().rsplit(b")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / _TICK   # utime, stime
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def in_worker() -> bool:
@@ -140,7 +168,9 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
     jobs ahead of the next result to yield (which bounds the results held here).
     ``poll(done)`` runs on the calling thread about every 0.1 s (progress, the cancel
     check); an exception it raises -- or one a job raises, re-raised here -- stops the
-    workers at once. A worker that dies (killed for memory) is a SolverError, not a hang.
+    workers at once. A worker that dies (killed for memory) is a SolverError, not a hang;
+    one whose CPU time stands still for STALL_SECONDS is killed and its job computed here
+    (and, once no worker is left, every job after it).
     ``occ``: an Occluders whose ray count gets the rays the workers traced."""
     global _forked_jobs
     mp = multiprocessing.get_context("fork")
@@ -159,9 +189,11 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
             conns.append(ours)
     finally:
         _forked_jobs = None
+    global _stalled
     results = {}
     busy = {}                       # conn -> (process, job index)
     idle = list(zip(conns, procs))
+    watch = {}                      # conn -> (wall, CPU seconds) when its CPU last moved
     given = yielded = done = 0
 
     def dispatch():
@@ -170,8 +202,28 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
             conn, proc = idle.pop()
             conn.send(given)
             busy[conn] = (proc, given)
+            watch[conn] = (time.monotonic(), _cpu_seconds(proc.pid))
             given += 1
 
+    def stuck() -> list:
+        """The busy workers whose CPU time has stood still for STALL_SECONDS."""
+        now, out = time.monotonic(), []
+        for conn, (proc, _) in busy.items():
+            t, cpu = watch[conn]
+            now_cpu = _cpu_seconds(proc.pid)
+            if cpu is None or now_cpu is None:
+                continue
+            if now_cpu > cpu:
+                watch[conn] = (now, now_cpu)
+            elif now - t > STALL_SECONDS and not conn.poll():
+                out.append(conn)
+        return out
+
+    def run_here(i):
+        """Job i computed in this process, as a worker would (its loops in line)."""
+        results[i] = as_worker(fn)(jobs[i])
+
+    next_watch = time.monotonic() + 1.0
     try:
         while yielded < n:
             dispatch()
@@ -204,9 +256,32 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
                     raise SolverError(f"a worker process died solving part {i + 1} of {n} "
                                       f"(exit code {proc.exitcode}; killed for lack of "
                                       "memory?)")
+            if busy and time.monotonic() >= next_watch:
+                hung = stuck()
+                for conn in hung:
+                    proc, i = busy.pop(conn)
+                    proc.kill()
+                    proc.join()
+                    _stalled += 1
+                    run_here(i)
+                    done += 1
+                if hung and not busy and not idle:
+                    break                  # every worker was stuck: the rest here, below
+                if hung:                   # the others' clocks restart after the jobs here
+                    now = time.monotonic()
+                    watch.update({c: (now, _cpu_seconds(p.pid)) for c, (p, _) in busy.items()})
+                next_watch = time.monotonic() + 1.0
             while yielded in results:
                 yield results.pop(yielded)
                 yielded += 1
+        while yielded < n:
+            if yielded not in results:
+                if poll is not None:
+                    poll(done)
+                run_here(yielded)
+                done += 1
+            yield results.pop(yielded)
+            yielded += 1
     finally:
         unfinished = bool(busy) or yielded < n
         for conn, _ in idle:

@@ -352,3 +352,32 @@ def test_undo_after_a_bake_restores_the_scene(addon, clean_scene):
     me = bpy.data.objects["Floor"].data
     assert "Radiosity" not in me.color_attributes and len(me.color_attributes) == 0
     np.testing.assert_array_equal(corner_positions(bpy.data.objects["Floor"]), before)
+
+
+def test_a_bake_whose_workers_get_stuck_finishes_and_says_so(addon, clean_scene, tmp_path,
+                                                             monkeypatch):
+    """Two boxes far apart are two clusters, solved in forked workers. Workers that hang
+    (as on a lock of one of Blender's threads that the fork copied held) are replaced by
+    Blender's own process after STALL_SECONDS: the bake writes the colours a normal bake
+    writes, and its report says what happened."""
+    import threading
+    parallel = _mod(addon, "solver.parallel")
+    floor = grid_plane("Floor", size=8.0, cuts=8)
+    bpy.ops.mesh.primitive_cube_add(size=0.5, location=(-2.5, 0.0, 0.25))
+    bpy.ops.mesh.primitive_cube_add(size=0.5, location=(2.5, 0.0, 0.25))
+    point_light(location=(0, 0, 2), energy=200.0)
+    props = clean_scene.radiosity
+    props.output, props.quality, props.method = 'IRRADIANCE', 'DRAFT', 'LOCALISED'
+    props.report_path = str(tmp_path / "normal.json")
+    assert bpy.ops.radiosity.bake() == {'FINISHED'}
+    normal = json.load(open(tmp_path / "normal.json"))
+    assert normal["counts"]["clusters"] == 2
+    want = colours(floor.data, "Radiosity").copy()
+    monkeypatch.setattr(parallel, "_serve", lambda conn: threading.Event().wait())
+    monkeypatch.setattr(parallel, "STALL_SECONDS", 1.0)
+    props.report_path = str(tmp_path / "stuck.json")
+    assert bpy.ops.radiosity.bake() == {'FINISHED'}
+    report = json.load(open(tmp_path / "stuck.json"))
+    assert not any("worker" in w for w in normal["warnings"])
+    assert [w for w in report["warnings"] if "worker process(es) stopped" in w]
+    np.testing.assert_array_equal(colours(floor.data, "Radiosity"), want)

@@ -76,7 +76,8 @@ def test_zip_contents(addon_zip, platform):
     assert "__init__.py" in names
     assert "solver/__init__.py" in names
     tops = {n.split("/")[0] for n in names}
-    for excluded in ("tests", "benchmarks", "scripts", "scenes", ".ci", "dist", ".venv", "Makefile", "out"):
+    for excluded in ("tests", "benchmarks", "scripts", "scenes", ".ci", "dist", ".venv", "Makefile", "out",
+                     "pytest.ini"):
         assert excluded not in tops, excluded
     assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
 

@@ -7,7 +7,8 @@ not a hang; a batch loop yields in order while holding no more than its window o
 and the rays its workers trace are counted in the caller's Occluders; an exception from the
 caller's poll (the user's cancel) stops the workers at once; a worker takes its next job
 while the caller unpickles its last result; an unpickled Occluders builds its embree scene
-at its first query. What a cluster solve hands back through the fork (its solution,
+at its first query; a worker stuck asleep (as on a lock the fork copied held) is replaced
+by computing its job in the caller, one that computes for long is left alone. What a cluster solve hands back through the fork (its solution,
 rebuilt with its own embree scene) is tested in test_robustness (one and two workers, the
 same bake and the same values at arbitrary points).
 """
@@ -15,12 +16,13 @@ from __future__ import annotations
 
 import os
 import pickle
+import threading
 import time
 
 import numpy as np
 import pytest
 
-from solver import SolverError
+from solver import SolverError, parallel
 from solver.parallel import CAN_FORK, FORK_MIN_ITEMS, forked_map, in_worker, ordered_map
 from solver.visibility import Occluders
 
@@ -151,3 +153,58 @@ def test_a_batch_loop_holds_only_its_window():
     zero_done = out[0][2]
     assert all(r[1] < zero_done for r in out[1:4])
     assert all(r[1] >= zero_done - 1e-3 for r in out[4:])
+
+
+def _hang_in_a_fork(parent: int) -> None:
+    """What a child of a multi-threaded process does when a lock it needs was held by a
+    thread the fork did not copy: wait for ever, asleep."""
+    if os.getpid() != parent:
+        lock = threading.Lock()
+        lock.acquire()
+        lock.acquire()
+
+
+def test_a_worker_stuck_on_a_lock_is_replaced_and_its_job_computed_here(monkeypatch):
+    monkeypatch.setattr(parallel, "STALL_SECONDS", 1.0)
+    parent, before = os.getpid(), parallel.stalled_workers()
+
+    def job(j):
+        if j == 2:
+            _hang_in_a_fork(parent)
+        return j * j, os.getpid()
+
+    t = time.perf_counter()
+    out = forked_map(job, list(range(6)), 2)
+    assert time.perf_counter() - t < 20
+    assert [r[0] for r in out] == [j * j for j in range(6)]
+    assert out[2][1] == parent and {r[1] for r in out[:2] + out[3:]} - {parent}
+    assert parallel.stalled_workers() == before + 1
+
+
+def test_when_every_worker_is_stuck_the_rest_runs_here_in_order(monkeypatch):
+    monkeypatch.setattr(parallel, "STALL_SECONDS", 1.0)
+    parent, before = os.getpid(), parallel.stalled_workers()
+
+    def batch(i):
+        _hang_in_a_fork(parent)
+        return i, os.getpid()
+
+    polls = []
+    out = list(ordered_map(batch, range(FORK_MIN_ITEMS + 2), 2, polls.append))
+    assert out == [(i, parent) for i in range(FORK_MIN_ITEMS + 2)]
+    assert parallel.stalled_workers() == before + 2
+    assert polls[-1] == FORK_MIN_ITEMS + 1          # progress polled for the ones run here
+
+
+def test_a_worker_busy_for_longer_than_the_stall_time_is_left_alone(monkeypatch):
+    monkeypatch.setattr(parallel, "STALL_SECONDS", 0.5)
+    parent, before = os.getpid(), parallel.stalled_workers()
+
+    def job(j):
+        end = time.perf_counter() + 2.5
+        while time.perf_counter() < end:    # computing: its CPU time moves
+            pass
+        return os.getpid()
+
+    out = forked_map(job, [0, 1], 2)
+    assert parent not in out and parallel.stalled_workers() == before

@@ -4,9 +4,13 @@
   every solve either raises the domain error (:class:`SolverError`) or gives finite,
   non-negative values whose absorbed and reflected power stay within the emitted power.
 - A scene that needs more memory than the budget finishes under it and says so.
-- The localised solve gives the same arrays on one and on two workers.
+- The localised solve gives the same arrays on one and on two workers, and on two workers
+  that get stuck (the calling process takes their jobs over).
 """
 from __future__ import annotations
+
+import threading
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,7 +18,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from scenes.description import to_solver_scene
 from scenes.office import chairs_scene
-from solver import Lights, SolverError, SolverScene, SolverSettings, solve, solve_localised
+from solver import Lights, SolverError, SolverScene, SolverSettings, parallel, solve, \
+    solve_localised
 
 from solver_scenes import grid
 
@@ -125,3 +130,23 @@ def test_one_and_two_workers_give_identical_arrays():
     assert out[1][0].max() > 0 and out[1][2].max() > 0
     for a, b in zip(out[1], out[2]):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.skipif(not parallel.CAN_FORK, reason="this platform cannot fork")
+def test_a_bake_whose_workers_get_stuck_finishes_with_the_same_arrays(monkeypatch):
+    """Forked workers that hang (as on a lock the fork copied held) are replaced by the
+    calling process after STALL_SECONDS: the bake finishes with the in-line arrays."""
+    scene, _ = to_solver_scene(chairs_scene(2, seed=2))
+    st_ = SolverSettings.preset("DRAFT", method="LOCALISED", threads=1)
+    sol = solve_localised(scene, st_)
+    want = sol.corner_values("IRRADIANCE")
+
+    def stuck(conn):                    # a worker asleep for ever, its CPU time still
+        threading.Event().wait()
+
+    monkeypatch.setattr(parallel, "_serve", stuck)
+    monkeypatch.setattr(parallel, "STALL_SECONDS", 1.0)
+    before = parallel.stalled_workers()
+    sol = solve_localised(scene, replace(st_, threads=2))
+    assert parallel.stalled_workers() > before
+    assert np.array_equal(sol.corner_values("IRRADIANCE"), want)
