@@ -194,6 +194,7 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
     busy = {}                       # conn -> (process, job index)
     idle = list(zip(conns, procs))
     watch = {}                      # conn -> (wall, CPU seconds) when its CPU last moved
+    next_watch = time.monotonic() + 1.0
     given = yielded = done = 0
 
     def dispatch():
@@ -202,7 +203,7 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
             conn, proc = idle.pop()
             conn.send(given)
             busy[conn] = (proc, given)
-            watch[conn] = (time.monotonic(), _cpu_seconds(proc.pid))
+            watch[conn] = (0.0, None)    # sampled by stuck() (a /proc read costs ~0.1 ms)
             given += 1
 
     def stuck() -> list:
@@ -211,9 +212,9 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
         for conn, (proc, _) in busy.items():
             t, cpu = watch[conn]
             now_cpu = _cpu_seconds(proc.pid)
-            if cpu is None or now_cpu is None:
+            if now_cpu is None:
                 continue
-            if now_cpu > cpu:
+            if cpu is None or now_cpu > cpu:
                 watch[conn] = (now, now_cpu)
             elif now - t > STALL_SECONDS and not conn.poll():
                 out.append(conn)
@@ -223,7 +224,6 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
         """Job i computed in this process, as a worker would (its loops in line)."""
         results[i] = as_worker(fn)(jobs[i])
 
-    next_watch = time.monotonic() + 1.0
     try:
         while yielded < n:
             dispatch()
@@ -268,8 +268,7 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
                 if hung and not busy and not idle:
                     break                  # every worker was stuck: the rest here, below
                 if hung:                   # the others' clocks restart after the jobs here
-                    now = time.monotonic()
-                    watch.update({c: (now, _cpu_seconds(p.pid)) for c, (p, _) in busy.items()})
+                    watch.update({c: (0.0, None) for c in busy})
                 next_watch = time.monotonic() + 1.0
             while yielded in results:
                 yield results.pop(yielded)
