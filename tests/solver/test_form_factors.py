@@ -373,7 +373,8 @@ def test_pairs_accepted_on_the_form_factor_bound_are_the_ones_the_oracle_accepts
         ref = _refiner(tri, Le)
         if not use_bound:
             ref._bound = lambda a, b: np.full(len(a), np.inf)
-        ref.refine_pairs(p, q)
+        with np.errstate(invalid="ignore"):   # an inf bound x 0: NaN, never "sure"
+            ref.refine_pairs(p, q)
         L = ref.links
         linked = sorted(zip(L.recv.tolist(), L.src.tolist()))
         bound = int(L.bound.sum())
