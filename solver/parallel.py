@@ -172,7 +172,7 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
     one whose CPU time stands still for STALL_SECONDS is killed and its job computed here
     (and, once no worker is left, every job after it).
     ``occ``: an Occluders whose ray count gets the rays the workers traced."""
-    global _forked_jobs
+    global _forked_jobs, _stalled
     mp = multiprocessing.get_context("fork")
     n = len(jobs)
     window = n if window is None else max(int(window), 1)
@@ -189,7 +189,6 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
             conns.append(ours)
     finally:
         _forked_jobs = None
-    global _stalled
     results = {}
     busy = {}                       # conn -> (process, job index)
     idle = list(zip(conns, procs))
@@ -222,7 +221,9 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
 
     def run_here(i):
         """Job i computed in this process, as a worker would (its loops in line)."""
+        nonlocal done
         results[i] = as_worker(fn)(jobs[i])
+        done += 1
 
     try:
         while yielded < n:
@@ -264,7 +265,6 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
                     proc.join()
                     _stalled += 1
                     run_here(i)
-                    done += 1
                 if hung and not busy and not idle:
                     break                  # every worker was stuck: the rest here, below
                 if hung:                   # the others' clocks restart after the jobs here
@@ -278,7 +278,6 @@ def forked_imap(fn, jobs: list, workers: int, poll=None, occ=None, window=None):
                 if poll is not None:
                     poll(done)
                 run_here(yielded)
-                done += 1
             yield results.pop(yielded)
             yielded += 1
     finally:
