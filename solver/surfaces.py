@@ -188,36 +188,64 @@ def prepare(triangles: np.ndarray, group: np.ndarray) -> Roots:
     corner_bary[s_idx] = np.eye(3)
     base += len(s_idx)
 
-    multi = np.flatnonzero(reg_sizes > 1)
-    if len(multi):
-        from mathutils.geometry import delaunay_2d_cdt  # Blender's CDT, lazily (see DESIGN)
-        for r in multi:
+    multi = reg_sizes > 1
+    if multi.any():
+        # every region's boundary at once (a loop over regions was most of a cluster's
+        # preparation: an office is 98 % quads of two triangles), vertex ids made per region
+        k = R.n_regions
+        e_reg = np.repeat(np.arange(k), np.diff(R.edge_start))
+        on = multi[e_reg]
+        edges_v, e_reg = _drop_straight_vertices(R.edges[on], R.vpos, e_reg[on])
+        e_start = np.r_[0, np.cumsum(np.bincount(e_reg, minlength=k))]
+        # a triangulation of a polygon with b corners has at least b - 2 triangles:
+        # when the input has no more, the CDT cannot do better (on an office scene
+        # 98 % of the regions, quads of two triangles, and 3.5 s of 3.6 s of CDTs)
+        nv = len(R.vpos)
+        keyed = np.unique(np.r_[e_reg, e_reg] * nv + edges_v.T.ravel())
+        corners = np.bincount(keyed // nv, minlength=k)
+        as_input = multi & (corners - 2 >= reg_sizes)
+        m_reg = np.where(multi, reg_sizes, 0)
+        tri_of = {}
+        if (multi & ~as_input).any():
+            from mathutils.geometry import delaunay_2d_cdt  # Blender's CDT, lazily (see DESIGN)
+            for r in np.flatnonzero(multi & ~as_input):   # the few regions worth a CDT
+                members = R.members(r)
+                rt = _triangulate_region(triangles[members], normal[members], area[members],
+                                         edges_v[e_start[r]:e_start[r + 1]], R.vpos,
+                                         delaunay_2d_cdt)
+                if len(rt) >= len(members):
+                    # a small or thin region (a chair's rounded seat band): the
+                    # well-shaped triangulation would only add roots, and every root
+                    # costs links; the region keeps its input triangles (still one
+                    # region: smooth across)
+                    as_input[r] = True
+                else:
+                    tri_of[r] = rt
+                    m_reg[r] = len(rt)
+        # roots region by region, in region order: input triangles where kept as they
+        # are, the CDT's elsewhere
+        start = base + np.r_[0, np.cumsum(m_reg)[:-1]]
+        total = int(m_reg.sum())
+        out_tri = np.zeros((total, 3, 3))
+        out_reg = np.repeat(np.arange(k), m_reg)
+        first = good[R.member_order[R.member_start[:-1]]]          # (k,) a member each
+        out_src = first[out_reg]
+        ordered = good[R.member_order]                           # members, region-major
+        m_of = np.repeat(np.arange(k), reg_sizes)
+        kept = as_input[m_of]
+        slot = start[m_of[kept]] + (np.flatnonzero(kept) - R.member_start[m_of[kept]])
+        out_tri[slot - base] = triangles[ordered[kept]]
+        corner_root[ordered[kept]] = slot[:, None]
+        corner_bary[ordered[kept]] = np.eye(3)
+        for r, rt in tri_of.items():
             members = R.members(r)
-            edges_v = _drop_straight_vertices(R.boundary(r), R.vpos)
-            # a triangulation of a polygon with b corners has at least b - 2 triangles:
-            # when the input has no more, the CDT cannot do better (on an office scene
-            # 98 % of the regions, quads of two triangles, and 3.5 s of 3.6 s of CDTs)
-            if len(np.unique(edges_v)) - 2 >= len(members):
-                rt = triangles[members]
-            else:
-                rt = _triangulate_region(triangles[members], normal[members],
-                                         area[members], edges_v, R.vpos, delaunay_2d_cdt)
-            m = len(rt)
-            if m >= len(members):
-                # a small or thin region (a chair's rounded seat band): the well-shaped
-                # triangulation would only add roots, and every root costs links; the
-                # region keeps its input triangles (still one region: smooth across)
-                rt, m = triangles[members], len(members)
-                cr = np.repeat(np.arange(m)[:, None], 3, 1)
-                cb = np.broadcast_to(np.eye(3), (m, 3, 3))
-            else:
-                cr, cb = _locate_corners(rt, triangles[members])
-            roots_tri.append(rt)
-            roots_src.append(np.full(m, members[0]))
-            roots_reg.append(np.full(m, r))
-            corner_root[members] = cr + base
+            cr, cb = _locate_corners(rt, triangles[members])
+            out_tri[start[r] - base:start[r] - base + len(rt)] = rt
+            corner_root[members] = cr + start[r]
             corner_bary[members] = cb
-            base += m
+        roots_tri.append(out_tri)
+        roots_src.append(out_src)
+        roots_reg.append(out_reg)
 
     return Roots(tri=np.concatenate(roots_tri), source=np.concatenate(roots_src).astype(np.int64),
                  region=np.concatenate(roots_reg).astype(np.int64), corner_root=corner_root,
@@ -352,11 +380,15 @@ def _triangulate_region(rtri, rnormal, rarea, edges_v, vpos, cdt):
     return t3[np.abs(cr) > 1e-12 * area]
 
 
-def _drop_straight_vertices(edges: np.ndarray, vpos: np.ndarray) -> np.ndarray:
+def _drop_straight_vertices(edges: np.ndarray, vpos: np.ndarray,
+                            region: np.ndarray | None = None):
     """Contract oriented boundary edges (b, 2) through vertices where the boundary runs
     straight on (one edge in, one out, collinear), so a grid's boundary keeps its corners
-    only."""
-    ids, loc = np.unique(edges, return_inverse=True)
+    only. ``region`` (b,): the edges of many regions at once (a vertex is then one per
+    region); returns the kept edges and, with ``region``, their regions (in input order)."""
+    nv = len(vpos)
+    reg = np.zeros(len(edges), np.int64) if region is None else np.asarray(region, np.int64)
+    ids, loc = np.unique(edges + (reg * nv)[:, None], return_inverse=True)
     loc = loc.reshape(-1, 2)
     k = len(ids)
     outdeg = np.bincount(loc[:, 0], minlength=k)
@@ -366,26 +398,29 @@ def _drop_straight_vertices(edges: np.ndarray, vpos: np.ndarray) -> np.ndarray:
     simple = (outdeg == 1) & (indeg == 1)
     nxt[loc[:, 0]] = loc[:, 1]
     prv[loc[:, 1]] = loc[:, 0]
-    p = vpos[ids]
+    p = vpos[ids % nv]
     d_in = p - p[np.where(prv >= 0, prv, np.arange(k))]
     d_out = p[np.where(nxt >= 0, nxt, np.arange(k))] - p
     li, lo = np.linalg.norm(d_in, axis=1), np.linalg.norm(d_out, axis=1)
     cross = np.linalg.norm(np.cross(d_in, d_out), axis=1)
     straight = simple & (cross <= 1e-9 * li * lo) & ((d_in * d_out).sum(1) > 0)
+    # a degenerate region (no corner at all) keeps everything
+    id_reg = ids // nv
+    corner_regions = np.unique(id_reg[~straight])
+    straight &= np.isin(id_reg, corner_regions)
     keep = ~straight
-    if keep.all():
-        return edges
-    if not keep.any():  # degenerate loop: keep everything
-        return edges
-    jump = nxt.copy()  # pointer doubling: each vertex's next kept vertex along the loop
-    while True:
-        pending = (jump >= 0) & ~keep[np.maximum(jump, 0)]
-        if not pending.any():
-            break
-        jump[pending] = jump[jump[pending]]
-    starts = loc[:, 0]
-    sel = keep[starts]
-    return np.stack([ids[starts[sel]], ids[jump[starts[sel]]]], 1)
+    if not keep.all():
+        jump = nxt.copy()  # pointer doubling: each vertex's next kept vertex along the loop
+        while True:
+            pending = (jump >= 0) & ~keep[np.maximum(jump, 0)]
+            if not pending.any():
+                break
+            jump[pending] = jump[jump[pending]]
+        starts = loc[:, 0]
+        sel = keep[starts]
+        edges = np.stack([ids[starts[sel]], ids[jump[starts[sel]]]], 1) % nv
+        reg = reg[sel]
+    return edges if region is None else (edges, reg)
 
 
 def _locate_corners(roots: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
