@@ -88,42 +88,22 @@ def _contour(P: np.ndarray, x: np.ndarray, nx: np.ndarray) -> np.ndarray:
     edge). This is the solver's innermost loop: the corner directions are laid out
     component-major, (m, 3, k, K), so that every step below is a contiguous array
     operation, and the sum runs over the m edges (3.8x faster than the same arithmetic on
-    (k, K, m, 3) views, measured on 262k point-triangle pairs). The directions are not
-    normalised: gamma = atan2(|a x b|, a . b) and g = (a x b) / |a x b| hold for vectors
-    of any length; and the arithmetic runs in place (both: 1.5x faster)."""
-    m = P.shape[2]
-    R = np.empty((m, 3) + P.shape[:2])
-    np.subtract(np.transpose(P, (2, 3, 0, 1)), np.transpose(x, (2, 0, 1)), out=R)
-    n0, n1, n2 = nx.T[:, :, None]
+    (k, K, m, 3) views, measured on 262k point-triangle pairs)."""
+    R = np.ascontiguousarray(np.transpose(P - x[:, :, None, :], (2, 3, 0, 1)))
+    R /= np.maximum(np.sqrt(np.einsum("mcij,mcij->mij", R, R)), 1e-300)[:, None]
+    n = nx.T[:, :, None]
+    m = R.shape[0]
     total = np.zeros(R.shape[2:])
-    cx, cy, cz, s, t = (np.empty(R.shape[2:]) for _ in range(5))
     for i in range(m):
         a, b = R[i], R[(i + 1) % m]
-        np.multiply(a[1], b[2], out=cx)
-        cx -= np.multiply(a[2], b[1], out=t)
-        np.multiply(a[2], b[0], out=cy)
-        cy -= np.multiply(a[0], b[2], out=t)
-        np.multiply(a[0], b[1], out=cz)
-        cz -= np.multiply(a[1], b[0], out=t)
-        np.multiply(cx, cx, out=s)
-        s += np.multiply(cy, cy, out=t)
-        s += np.multiply(cz, cz, out=t)
-        np.sqrt(s, out=s)
-        # gamma x (g . n): the cosine from the cross product, over its length
-        np.multiply(a[0], b[0], out=t)
-        t += a[1] * b[1]
-        t += a[2] * b[2]
-        gamma = np.arctan2(s, t)
-        np.multiply(cx, n0, out=t)
-        t += cy * n1
-        t += cz * n2
-        gamma *= t
-        # where s = 0 the cross product is 0, so gamma is already 0 (NaN input stays NaN:
-        # the callers zero it)
-        total += np.divide(gamma, s, out=gamma, where=s > 0)
-    total = np.abs(total, out=total)
-    total /= 2.0 * np.pi
-    return total
+        cx = a[1] * b[2] - a[2] * b[1]
+        cy = a[2] * b[0] - a[0] * b[2]
+        cz = a[0] * b[1] - a[1] * b[0]
+        s = np.sqrt(cx * cx + cy * cy + cz * cz)
+        gamma = np.arctan2(s, a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
+        cn = cx * n[0] + cy * n[1] + cz * n[2]
+        total += np.divide(gamma * cn, s, out=np.zeros_like(s), where=s > 0)
+    return np.abs(total) / (2.0 * np.pi)
 
 
 def point_to_triangle(x, nx, tri) -> np.ndarray:
