@@ -23,6 +23,11 @@ BATCH = 1 << 20      # rays per Embree call
 ENCLOSURE_MIN_DISTANCE = 1e-4  # of the scene's extent: see segments_visible
 
 
+def _dot_t(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(N,) row dot products of component-major vectors (3,N)."""
+    return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+
 class Occluders:
     """The triangles that block light (both sides), ready for segment queries."""
 
@@ -73,6 +78,13 @@ class Occluders:
     def _to_unit(self, p: np.ndarray) -> np.ndarray:
         return (p - self.centre) * self.scale
 
+    def _to_unit_t(self, p: np.ndarray) -> np.ndarray:
+        """:meth:`_to_unit` of points (N,3), component-major (3,N)."""
+        u = np.ascontiguousarray(p.T)
+        u -= self.centre[:, None]
+        u *= self.scale
+        return u
+
     def segments_visible(self, a: np.ndarray, b: np.ndarray, na: np.ndarray | None = None,
                          nb: np.ndarray | None = None) -> np.ndarray:
         """(N,) float 1.0 where the open segment a-b (N,3) world points is unblocked.
@@ -86,21 +98,29 @@ class Occluders:
         if scene is None or n == 0:
             return out
         self.count_rays(n)
-        ua, ub = self._to_unit(a), self._to_unit(b)
+        # component-major (3, N): numpy's arithmetic on (N, 3) rows broadcast against (3,)
+        # or (N, 1) is several times slower per element, and the arithmetic around the
+        # rays cost 5x the rays themselves (200k segments on an office: 78-93 ms, embree's
+        # part 14 ms; this way 53-66 ms, the same answers)
+        ua, ub = self._to_unit_t(a), self._to_unit_t(b)
         if na is not None:
-            ua = ua + na * (RAY_EPSILON * np.sign(((ub - ua) * na).sum(1)))[:, None]
+            na = na.T
+            ua += na * (RAY_EPSILON * np.sign(_dot_t(ub - ua, na)))
         if nb is not None:
-            ub = ub + nb * (RAY_EPSILON * np.sign(((ua - ub) * nb).sum(1)))[:, None]
+            nb = nb.T
+            ub += nb * (RAY_EPSILON * np.sign(_dot_t(ua - ub, nb)))
         d = ub - ua
-        length = np.linalg.norm(d, axis=1)
+        length = np.sqrt(_dot_t(d, d))
         ok = length > 3 * RAY_EPSILON
-        d = np.divide(d, length[:, None], out=np.zeros_like(d), where=length[:, None] > 0)
-        org = ua + d * RAY_EPSILON
-        dist = length - 2 * RAY_EPSILON
+        np.divide(d, length, out=d, where=length > 0)
+        d[:, ~(length > 0)] = 0.0
+        org = ua + d * RAY_EPSILON       # the ray starts a hair off its end point ...
+        dist = length - 2 * RAY_EPSILON  # ... and stops as short of the other
         idx = np.flatnonzero(ok)
         for s in range(0, len(idx), BATCH):
             j = idx[s:s + BATCH]
-            o32, d32 = org[j].astype(np.float32), d[j].astype(np.float32)
+            o32 = np.ascontiguousarray(org[:, j].T, dtype=np.float32)
+            d32 = np.ascontiguousarray(d[:, j].T, dtype=np.float32)
             hit = scene.run(o32, d32, dists=dist[j].astype(np.float32), query="OCCLUDED")
             out[j] = (np.asarray(hit) < 0).astype(float)
         return out
