@@ -4,7 +4,7 @@ import pytest
 
 from solver import Cancelled, Lights, SolverError, SolverScene, SolverSettings, solve
 from solver.geometry import normals_areas
-from solver.surfaces import prepare
+from solver.surfaces import _drop_straight_vertices, find_regions, prepare
 
 from solver_scenes import grid
 
@@ -32,6 +32,30 @@ def test_different_materials_and_bends_are_not_merged():
     group = np.r_[np.zeros(len(floor)), np.ones(len(floor)), np.zeros(len(wall))].astype(int)
     roots = prepare(T, group)
     assert roots.n_regions == 3
+
+
+def test_every_region_s_boundary_at_once_is_each_region_s_own():
+    """prepare drops the straight boundary vertices of all regions in one pass; a vertex
+    on the line between two regions (the 4x4 floors side by side share 5) runs straight
+    in each region's loop, though globally two edges come in and two go out."""
+    floor = grid(4, (0, 0, 0), (1, 0, 0), (0, 1, 0))
+    wall = grid(4, (0, 1, 0), (1, 0, 0), (0, 0, 1))
+    T = np.concatenate([floor, floor + [1, 0, 0], wall])
+    group = np.r_[np.zeros(len(floor)), np.ones(len(floor)), np.zeros(len(wall))].astype(int)
+    R = find_regions(T, group)
+    region = np.repeat(np.arange(R.n_regions), np.diff(R.edge_start))
+    edges, where = _drop_straight_vertices(R.edges, R.vpos, region)
+    for r in range(R.n_regions):
+        alone = _drop_straight_vertices(R.boundary(r), R.vpos)
+        np.testing.assert_array_equal(edges[where == r], alone)
+        assert len(alone) == 4            # each region is a square: its corners only
+    roots = prepare(T, group)
+    back = np.einsum("nkc,nkcx->nkx", roots.corner_bary, roots.tri[roots.corner_root])
+    np.testing.assert_allclose(back, T, atol=1e-12)
+    # the same roots, region by region, as each region prepared on its own
+    for r in range(R.n_regions):
+        alone = prepare(T[R.members(r)], group[R.members(r)])
+        np.testing.assert_array_equal(roots.tri[roots.region == r], alone.tri)
 
 
 def _shadow_scene(s: float):
