@@ -58,7 +58,11 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
      and forth); an open floor hardly any.
      A round solves again only the clusters its light reaches: the dimmest are left out
      while their bounds on what they would receive (:func:`incident_bound`, unoccluded)
-     sum to no more than :data:`COUPLING_TOL` of the reflected light.
+     sum to no more than :data:`COUPLING_TOL` of the reflected light. Each cluster it
+     solves again keeps only the round's fixed emitters that light it
+     (:func:`relevant_emitters`: the brightest first, by their bounds on the box of its
+     members and footprint pieces, until those left out bound at most ``link_eps`` of the
+     round's light to it).
 
    Every sub-solve refines against the whole scene's :class:`~solver.solve.Reference`, so
    each part gets the accuracy it would get in one solve.
@@ -592,8 +596,8 @@ def _radius_and_distance(tri: np.ndarray, c: np.ndarray, box_min: np.ndarray,
     return r, d
 
 
-def incident_bound(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max: np.ndarray
-                   ) -> np.ndarray:
+def incident_bound(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max: np.ndarray,
+                   per_triangle: bool = False) -> np.ndarray:
     """An upper bound (3,) on the flux (W) that triangles tri (m,3,3) emitting the
     Lambertian radiance L (m,3) from their front can send into the box [box_min, box_max],
     occlusion ignored: each one's power pi L A times a bound on its form factor to the box,
@@ -607,9 +611,12 @@ def incident_bound(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max:
       over pi d^2 (d: c's distance from the box less r), times a bound on the emitter's
       cosine towards the box.
 
-    Emitters large for their distance are first split (their quarters bound tighter)."""
-    if len(tri) == 0:
-        return np.zeros(3)
+    Emitters large for their distance are first split (their quarters bound tighter).
+    ``per_triangle``: the bound (m,3) of each triangle instead of their sum."""
+    m = len(tri)
+    if m == 0:
+        return np.zeros((0, 3)) if per_triangle else np.zeros(3)
+    origin = np.arange(m)
     c = tri.mean(1)
     r, d = _radius_and_distance(tri, c, box_min, box_max)
     for _ in range(BOUND_SPLITS):
@@ -618,6 +625,7 @@ def incident_bound(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max:
             break
         tri = np.concatenate([tri[~big], subdivide(tri[big]).reshape(-1, 3, 3)])
         L = np.concatenate([L[~big], np.repeat(L[big], 4, 0)])
+        origin = np.concatenate([origin[~big], np.repeat(origin[big], 4)])
         c = tri.mean(1)
         r, d = _radius_and_distance(tri, c, box_min, box_max)
     n, A = normals_areas(tri)
@@ -641,7 +649,23 @@ def incident_bound(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max:
     cos = np.clip(np.divide(h, d, out=np.ones_like(d), where=d > 0), 0.0, 1.0)
     far = np.divide(seen * cos, np.pi * d * d, out=np.ones_like(d), where=d > 0)
     F = np.minimum(near, far)
-    return (np.pi * L * (A * F)[:, None]).sum(0)
+    flux = np.pi * L * (A * F)[:, None]
+    if not per_triangle:
+        return flux.sum(0)
+    return np.stack([np.bincount(origin, flux[:, ch], minlength=m) for ch in range(3)], 1)
+
+
+def relevant_emitters(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray,
+                      box_max: np.ndarray, tail: float
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fixed emitters (tri (m,3,3), radiance L (m,3)) that matter to the cluster in
+    the box [box_min, box_max], by the rule of :func:`relevant_lights` on their
+    :func:`incident_bound`: the brightest first, until those left out bring together at
+    most ``tail`` of what they all bring (bounds, occlusion ignored). Returns the kept
+    (tri, L) and their bounds (k,3)."""
+    b = incident_bound(tri, L, box_min, box_max, per_triangle=True)
+    keep = relevant_lights(b.max(1)[:, None], tail)[:, 0]
+    return tri[keep], L[keep], b[keep]
 
 
 def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np.ndarray
@@ -957,21 +981,34 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             # other clusters' proxies: light one cluster sends another (offices side by
             # side, each pair under the merge threshold) reaches it in this round rather
             # than only by way of the environment
-            fixed = []
+            # Of these fixed emitters each cluster keeps those that bring it light, by the
+            # rule lazy linking applies to every source (relevant_emitters, at link_eps):
+            # a far office's proxy or floor costs its links to every root of the cluster
+            # for next to nothing (a 16-office floor's round: 759k links in 21 s of
+            # solves, 14 of 16 offices solved again; this way 11.6 s)
+            fixed, bound, offered = [], np.zeros(c), 0
+            # what a cluster's solve receives on: its members and its footprint's pieces
+            recv_box = [(np.minimum(sp.box_min[k], pc.tri[piece_of[k]].reshape(-1, 3).min(0,
+                                    initial=np.inf)),
+                         np.maximum(sp.box_max[k], pc.tri[piece_of[k]].reshape(-1, 3).max(0,
+                                    initial=-np.inf))) for k in range(c)]
             for k in range(c):
                 t, L_ = d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k])
-                fixed.append((np.concatenate([t, p_tri[owner != k]]),
-                              np.concatenate([L_, p_L[owner != k]])))
+                t, L_ = np.concatenate([t, p_tri[owner != k]]), np.concatenate([L_, p_L[owner != k]])
+                offered += len(t)
+                t, L_, b = relevant_emitters(t, L_, *recv_box[k], ctx.settings.link_eps)
+                fixed.append((t, L_))
+                bound[k] = b.sum(0).max()
             # the clusters this round's light hardly reaches are not solved again: the
             # dimmest, while their bounds on what they would receive sum to no more than
             # COUPLING_TOL of the reflected light (the rounds' own stopping rule)
-            bound = np.array([incident_bound(*fixed[k], sp.box_min[k], sp.box_max[k]).max()
-                              for k in range(c)])
             order = np.argsort(bound, kind="stable")
             skip = np.zeros(c, bool)
             skip[order[np.cumsum(bound[order]) <= COUPLING_TOL * reflected]] = True
             redo = np.flatnonzero(~skip)
-            rounds[-1].update(clusters_skipped=int(skip.sum()),
+            rounds[-1].update(fixed_emitters=int(sum(len(t) for t, _ in fixed)),
+                              fixed_emitters_left_out=int(offered - sum(len(t) for t, _ in fixed)),
+                              clusters_skipped=int(skip.sum()),
                               skipped_bound_W=float(bound[skip].sum()))
             djobs = [(k, cluster_scene(k, fixed[k], Lights.empty(), True)) for k in redo]
             solved = _map(ctx, lambda kj: on_members(kj[0], *kj[1][:3], f"{name}/coupling",

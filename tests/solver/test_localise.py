@@ -275,3 +275,27 @@ def test_incident_bound_holds_and_is_tight_for_far_emitters():
     lit = far & (exact.max(1) > 0)
     assert lit.sum() >= 5
     assert (bound[lit] <= 2.0 * exact[lit]).all()
+
+
+def test_a_coupling_round_keeps_the_fixed_emitters_that_light_its_cluster():
+    """relevant_emitters, per triangle on incident_bound: an emitter facing away from the
+    box, or far and dim, is left out; those left out bound together at most ``tail`` of
+    all; the per-triangle bounds add up to the whole set's."""
+    from solver.localise import _box_triangles, incident_bound, relevant_emitters
+
+    lo, hi = np.zeros(3), np.ones(3)
+    near = _box_triangles(lo - 0.5, hi + 0.5)[[8, 9]]     # the grown box's top, facing up
+    below = near.copy()
+    below[..., 2] = 2.0
+    below = below[:, ::-1]                                 # above the box, facing down
+    far = below + [0.0, 0.0, 40.0]                         # the same, 40 m higher
+    tri = np.concatenate([near, below, far])
+    L = np.ones((len(tri), 3))
+    per = incident_bound(tri, L, lo, hi, per_triangle=True)
+    np.testing.assert_allclose(per.sum(0), incident_bound(tri, L, lo, hi), rtol=1e-12)
+    assert (per[:2] == 0).all() and (per[2:4] > 0).all()   # facing away: nothing
+    t, L_, b = relevant_emitters(tri, L, lo, hi, tail=0.01)
+    kept = [int(np.flatnonzero((tri == x).all((1, 2)))[0]) for x in t]
+    assert kept == [2, 3]                                  # the far pair brings < 1 %
+    assert per[4:].max(1).sum() <= 0.01 * per.max(1).sum()
+    np.testing.assert_array_equal(b, per[kept])
