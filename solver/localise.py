@@ -850,6 +850,11 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     members = [np.flatnonzero(label == k) for k in range(c)]
     piece_of = [np.flatnonzero(pc.label == k) for k in range(c)]
     no_light = (np.zeros((0, 3, 3)), np.zeros((0, 3)))
+    # what a cluster's solve receives on: its members and its footprint's pieces
+    recv_box = [(np.minimum(sp.box_min[k], pc.tri[piece_of[k]].reshape(-1, 3).min(
+                     0, initial=np.inf)),
+                 np.maximum(sp.box_max[k], pc.tri[piece_of[k]].reshape(-1, 3).max(
+                     0, initial=-np.inf))) for k in range(c)]
 
     def cluster_scene(k, fixed, lights, dark):
         """Cluster k's sub-scene: members, its pieces, the rest of the environment and
@@ -987,11 +992,6 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             # for next to nothing (a 16-office floor's round: 759k links in 21 s of
             # solves, 14 of 16 offices solved again; this way 11.6 s)
             fixed, bound, offered = [], np.zeros(c), 0
-            # what a cluster's solve receives on: its members and its footprint's pieces
-            recv_box = [(np.minimum(sp.box_min[k], pc.tri[piece_of[k]].reshape(-1, 3).min(0,
-                                    initial=np.inf)),
-                         np.maximum(sp.box_max[k], pc.tri[piece_of[k]].reshape(-1, 3).max(0,
-                                    initial=-np.inf))) for k in range(c)]
             for k in range(c):
                 t, L_ = d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k])
                 t, L_ = np.concatenate([t, p_tri[owner != k]]), np.concatenate([L_, p_L[owner != k]])
