@@ -473,7 +473,9 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
     """One hierarchical solve; ``own`` (n,) the rows whose corners and flux it reports,
     ``objects`` the rows whose escaping light it measures (for a shell proxy);
     ``corners`` the rows whose corners are gathered into ``H`` (default ``own``; a LOD
-    stand-in's changed faces are not: its members are gathered at their own points);
+    stand-in's changed faces are not: its members are gathered at their own points; nor
+    are footprint pieces, whose corners no caller reads: their rows of ``H`` hold their
+    roots' mean irradiance);
     ``head``: the result covers the first rows only (``H`` and what ``evaluate`` takes):
     a sub-scene's own rows come first, its occluder copies and fixed emitters after;
     ``lit``: what a coupling round's rows already receive (:func:`_lit`)."""
@@ -491,6 +493,14 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
     H = np.zeros((n, 3, 3))
     rows = np.flatnonzero(own if corners is None else corners)
     H[rows] = np.pi * sol.corner_values("IRRADIANCE", rows)
+    # the other own rows (footprint pieces: their callers read the input's corners, never
+    # theirs) take their root's mean, enough for a coupling round's lit (_lit), without
+    # a final gather at every piece corner (a keyboard's solve had 603 pieces to its 6
+    # triangles)
+    rest = np.flatnonzero(own & (sol.corner_root[:, 0] >= 0)
+                          & ~np.isin(np.arange(n), rows))
+    if len(rest):
+        H[rest] = sol.root_irradiance()[sol.corner_root[rest]]
     flux = sol.flux(own) if own.any() else _sum_flux()
     esc = _escape(sol, objects) if objects.any() else np.zeros((6, 3))
     rep = sol.report
@@ -843,7 +853,12 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     env_own[:n_p] = pc.label < 0
     env_obj = np.zeros(ne, bool)
     env_obj[:n_p] = is_object
-    res_env = _plain(env_scene, ctx, env_own, env_obj, name + "/environment", head=n_p)
+    # the whole input triangles' corners are read from the environment's solve; a cut
+    # one's from its pieces at the input's corners (_LevelIrradiance), not at theirs
+    env_corners = np.zeros(ne, bool)
+    env_corners[:n_p] = (pc.label < 0) & whole
+    res_env = _plain(env_scene, ctx, env_own, env_obj, name + "/environment", env_corners,
+                     head=n_p)
     ctx.poll(f"{name}: environment solved")
 
     # 2. every cluster, with the environment's light as fixed emitters
@@ -931,9 +946,12 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
         worker: the projection and the members' gather are part of the cluster's solve);
         ``lit`` as for :func:`_plain`."""
         si = standins[k]
-        if si is None:
-            return _plain(sub, ctx, sub_own, sub_obj, nm_, head=own_rows(k), lit=lit)
+        if si is None:   # the members' corners are read, the pieces' are not
+            corners = sub_own.copy()
+            corners[len(members[k]):] = False
+            return _plain(sub, ctx, sub_own, sub_obj, nm_, corners, head=own_rows(k), lit=lit)
         corners = sub_own.copy()
+        corners[si.n_faces:] = False  # nor its pieces'
         if not si.interpolated:  # the stand-in's own corners are not needed
             corners[:si.n_simplified] = False
         res = _plain(sub, ctx, sub_own, sub_obj, nm_, corners, lit=lit)
@@ -975,8 +993,10 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             d_scene, _ = _assemble([base, _new(p_tri, p_L, -1)], Lights.empty())
             d_own = np.zeros(d_scene.n_triangles, bool)
             d_own[:ne] = env_own
+            d_corners = np.zeros(d_scene.n_triangles, bool)
+            d_corners[:ne] = env_corners
             d_env = _plain(d_scene, ctx, d_own, np.zeros(d_scene.n_triangles, bool),
-                           f"{name}/coupling {rnd + 1}: environment", head=n_p,
+                           f"{name}/coupling {rnd + 1}: environment", d_corners, head=n_p,
                            lit=_lit(env_total.H[:n_p], d_scene.n_triangles))
             env_total = _add(env_total, d_env, ne)
             rounds.append(dict(proxy_W=pf.tolist(), environment=d_env.node))

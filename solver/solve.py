@@ -127,6 +127,15 @@ class Solution:
         counts["rays"] += self.gather.occ.rays - rays0
         return H
 
+    def root_irradiance(self) -> np.ndarray:
+        """(r,3) each root's mean irradiance over its leaves (W/m^2): no final gather."""
+        H = self.hierarchy
+        leaves = H.leaves
+        root, a = H.root[leaves], H.area[leaves]
+        area = np.maximum(np.bincount(root, a, minlength=len(self.root_rho)), 1e-300)
+        return np.stack([np.bincount(root, self.Ht[leaves, ch] * a, minlength=len(area))
+                         for ch in range(3)], 1) / area[:, None]
+
     def flux(self, triangles: np.ndarray | None = None) -> dict:
         """Power (W, per channel) on the roots of the given input triangles (a bool mask;
         all when None), integrated exactly over the leaves: 'incident' = integral of H dA,
