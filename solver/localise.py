@@ -491,14 +491,13 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
     sol = solve(scene, ctx.settings, cancel=ctx.cancelled.is_set, reference=ctx.ref,
                 checks=False, lit=lit)
     H = np.zeros((n, 3, 3))
-    rows = np.flatnonzero(own if corners is None else corners)
-    H[rows] = np.pi * sol.corner_values("IRRADIANCE", rows)
+    read = own if corners is None else corners
+    H[read] = np.pi * sol.corner_values("IRRADIANCE", np.flatnonzero(read))
     # the other own rows (footprint pieces: their callers read the input's corners, never
     # theirs) take their root's mean, enough for a coupling round's lit (_lit), without
     # a final gather at every piece corner (a keyboard's solve had 603 pieces to its 6
     # triangles)
-    rest = np.flatnonzero(own & (sol.corner_root[:, 0] >= 0)
-                          & ~np.isin(np.arange(n), rows))
+    rest = np.flatnonzero(own & ~read & (sol.corner_root[:, 0] >= 0))
     if len(rest):
         H[rest] = sol.root_irradiance()[sol.corner_root[rest]]
     flux = sol.flux(own) if own.any() else _sum_flux()
@@ -866,10 +865,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     piece_of = [np.flatnonzero(pc.label == k) for k in range(c)]
     no_light = (np.zeros((0, 3, 3)), np.zeros((0, 3)))
     # what a cluster's solve receives on: its members and its footprint's pieces
-    recv_box = [(np.minimum(sp.box_min[k], pc.tri[piece_of[k]].reshape(-1, 3).min(
-                     0, initial=np.inf)),
-                 np.maximum(sp.box_max[k], pc.tri[piece_of[k]].reshape(-1, 3).max(
-                     0, initial=-np.inf))) for k in range(c)]
+    piece_min, piece_max = _boxes(pc.tri, pc.label, c)
+    recv_min, recv_max = np.minimum(sp.box_min, piece_min), np.maximum(sp.box_max, piece_max)
 
     def cluster_scene(k, fixed, lights, dark):
         """Cluster k's sub-scene: members, its pieces, the rest of the environment and
@@ -1010,15 +1007,17 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             # rule lazy linking applies to every source (relevant_emitters, at link_eps):
             # a far office's proxy or floor costs its links to every root of the cluster
             # for next to nothing (a 16-office floor's round: 759k links in 21 s of
-            # solves, 14 of 16 offices solved again; this way 11.6 s)
+            # solves, 14 of 16 offices solved again; this way 13.9 s)
             fixed, bound, offered = [], np.zeros(c), 0
             for k in range(c):
                 t, L_ = d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k])
                 t, L_ = np.concatenate([t, p_tri[owner != k]]), np.concatenate([L_, p_L[owner != k]])
                 offered += len(t)
-                t, L_, b = relevant_emitters(t, L_, *recv_box[k], ctx.settings.link_eps)
+                t, L_, b = relevant_emitters(t, L_, recv_min[k], recv_max[k],
+                                             ctx.settings.link_eps)
                 fixed.append((t, L_))
                 bound[k] = b.sum(0).max()
+            kept = sum(len(t) for t, _ in fixed)
             # the clusters this round's light hardly reaches are not solved again: the
             # dimmest, while their bounds on what they would receive sum to no more than
             # COUPLING_TOL of the reflected light (the rounds' own stopping rule)
@@ -1026,8 +1025,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             skip = np.zeros(c, bool)
             skip[order[np.cumsum(bound[order]) <= COUPLING_TOL * reflected]] = True
             redo = np.flatnonzero(~skip)
-            rounds[-1].update(fixed_emitters=int(sum(len(t) for t, _ in fixed)),
-                              fixed_emitters_left_out=int(offered - sum(len(t) for t, _ in fixed)),
+            rounds[-1].update(fixed_emitters=int(kept),
+                              fixed_emitters_left_out=int(offered - kept),
                               clusters_skipped=int(skip.sum()),
                               skipped_bound_W=float(bound[skip].sum()))
             djobs = [(k, cluster_scene(k, fixed[k], Lights.empty(), True)) for k in redo]
