@@ -88,12 +88,15 @@ def _contour(P: np.ndarray, x: np.ndarray, nx: np.ndarray) -> np.ndarray:
     edge). This is the solver's innermost loop: the corner directions are laid out
     component-major, (m, 3, k, K), so that every step below is a contiguous array
     operation, and the sum runs over the m edges (3.8x faster than the same arithmetic on
-    (k, K, m, 3) views, measured on 262k point-triangle pairs)."""
-    R = np.ascontiguousarray(np.transpose(P - x[:, :, None, :], (2, 3, 0, 1)))
-    R /= np.maximum(np.sqrt(np.einsum("mcij,mcij->mij", R, R)), 1e-300)[:, None]
-    n = nx.T[:, :, None]
-    m = R.shape[0]
-    total = np.zeros(R.shape[2:])
+    (k, K, m, 3) views, measured on 262k point-triangle pairs). The directions are not
+    normalised: an edge's angle (atan2 of |a x b| and a . b) and its plane's normal
+    ((a x b) / |a x b|) do not depend on their lengths. Written in one pass, unnormalised,
+    without a masked divide: 22 % faster on the calls of an office's bake (captured)."""
+    k, K, m = P.shape[:3]
+    R = np.empty((m, 3, k, K))
+    np.subtract(np.transpose(P, (2, 3, 0, 1)), np.transpose(x, (2, 0, 1)), out=R)
+    n0, n1, n2 = nx[:, 0, None], nx[:, 1, None], nx[:, 2, None]
+    total = np.zeros((k, K))
     for i in range(m):
         a, b = R[i], R[(i + 1) % m]
         cx = a[1] * b[2] - a[2] * b[1]
@@ -101,8 +104,8 @@ def _contour(P: np.ndarray, x: np.ndarray, nx: np.ndarray) -> np.ndarray:
         cz = a[0] * b[1] - a[1] * b[0]
         s = np.sqrt(cx * cx + cy * cy + cz * cz)
         gamma = np.arctan2(s, a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
-        cn = cx * n[0] + cy * n[1] + cz * n[2]
-        total += np.divide(gamma * cn, s, out=np.zeros_like(s), where=s > 0)
+        # s = 0 only where the cross product is 0 (cn too): the term is 0
+        total += gamma * (cx * n0 + cy * n1 + cz * n2) / np.maximum(s, 1e-300)
     return np.abs(total) / (2.0 * np.pi)
 
 
@@ -145,8 +148,8 @@ def point_to_clipped_triangle(x, nx, tri, nq) -> np.ndarray:
     """Exact form factor from differential areas at x (k,K,3), normals nx (k,3), to the part
     of each triangle tri (k,3,3) (front normal nq (k,3)) in front of x's plane: the §3.3
     configuration where one element straddles the other's plane. The triangle is clipped
-    (Sutherland-Hodgman, one plane) to a polygon of at most 4 corners, held in 6 slots
-    where unused slots repeat the previous corner (zero-length edges add nothing to
+    (Sutherland-Hodgman, one plane) to a polygon of at most 4 corners, held in 4 slots
+    where unused slots repeat the last corner (zero-length edges add nothing to
     Lambert's contour integral); points behind the source's plane get 0. Points that see
     the whole triangle take the 3-corner path. (k,K)."""
     # corner heights over each point's plane, (k,K,3); the points' heights over the source's
@@ -176,11 +179,16 @@ def point_to_clipped_triangle(x, nx, tri, nq) -> np.ndarray:
     t = np.divide(d, d - dn, out=np.zeros_like(d), where=cross)
     P = np.stack([V, V + t[..., None] * (Vn - V)], 2).reshape(-1, 6, 3)
     ok = np.stack([d >= 0, cross], 2).reshape(-1, 6)
-    # an unused slot repeats the last used one before it, cyclically (by index: 12
-    # masked copies were half this function's time)
-    last = np.maximum.accumulate(np.where(ok, np.arange(6), -1), axis=1)
-    last = np.where(last < 0, last[:, -1:], last)
-    P = P[np.arange(len(P))[:, None], last]
+    # the used slots in order, at most 4 (one plane clips a triangle to 3 or 4 corners),
+    # padded by repeating the last one used: the contour integral over 4 corners, not 6
+    count = ok.sum(1)
+    rank = np.cumsum(ok, 1) - 1
+    slot = np.zeros((len(P), 4), np.int64)
+    i, j = np.nonzero(ok)
+    slot[i, rank[i, j]] = j
+    for s in range(1, 4):
+        slot[:, s] = np.where(s < count, slot[:, s], slot[:, s - 1])
+    P = P[np.arange(len(P))[:, None], slot]
     g = _contour(P[:, None], x[r, c][:, None], nx[r])[:, 0]
-    f[r, c] = np.where(ok.any(-1), np.nan_to_num(g), 0.0)
+    f[r, c] = np.where(count > 0, np.nan_to_num(g), 0.0)
     return np.clip(f, 0.0, 1.0)
