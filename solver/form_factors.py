@@ -129,8 +129,8 @@ def point_to_triangle_bound(x, nx, c, r, area, nq, rx=0.0) -> np.ndarray:
     r = r + rx
     v = c - x
     D = np.sqrt(np.einsum("ij,ij->i", v, v))     # a sum over an axis of 3 is 3x slower
-    u = v / np.maximum(D, 1e-300)[:, None]
-    s = np.minimum(r / np.maximum(D, 1e-300), 1.0)           # sin delta
+    inv = 1.0 / np.maximum(D, 1e-300)
+    s = np.minimum(r * inv, 1.0)                             # sin delta
     cd = np.sqrt(1.0 - s * s)                                # cos delta
 
     def cos_bound(ca):          # cos(max(0, angle - delta)) from cos(angle)
@@ -138,7 +138,8 @@ def point_to_triangle_bound(x, nx, c, r, area, nq, rx=0.0) -> np.ndarray:
         return np.where(ca >= cd, 1.0, np.maximum(ca * cd + sa * s, 0.0))
 
     d = np.maximum(D - r, 0.0)
-    cx, cq = np.einsum("ij,ij->i", u, nx), -np.einsum("ij,ij->i", u, nq)
+    # the cosines of v's direction, without normalising v row by row
+    cx, cq = np.einsum("ij,ij->i", v, nx) * inv, -np.einsum("ij,ij->i", v, nq) * inv
     f = area * cos_bound(cx) * cos_bound(cq) / (np.pi * np.maximum(d * d, 1e-300))
     # a hair over: the exact form factor is computed in another order of operations
     return np.where(d > 0, np.minimum(f * (1.0 + 1e-9) + 1e-300, 1.0), 1.0)

@@ -40,10 +40,10 @@ def solve_system(H: Hierarchy, links: Links, Hd: np.ndarray, tolerance: float,
             kids = H.children(par)
             pulls.append((par, kids, H.area[kids] / H.area[par][:, None]))
     pushes = [(lev, H.parent[lev]) for lev in levels[1:]]
-    recv, src, F = links.recv, links.src, links.F
-    B = H.B.copy()
-    Ht = np.zeros((n, 3))
-    exposed = H.exposure[src][:, None]  # sources radiate from their exposed part only
+    recv, src = links.recv, links.src
+    # sources radiate from their exposed part only: each link's weight on its source's B
+    # is F / e[src], fixed through the iterations
+    Fe = links.F / H.exposure[src]
     # ... and a leaf emits and gathers with the weight of its exposed fraction, so that
     # B / e is what its exposed part radiates (the light inside a closed object stays
     # there). Unweighted, a leaf a tenth exposed radiated ten times its reflected light
@@ -52,14 +52,19 @@ def solve_system(H: Hierarchy, links: Links, Hd: np.ndarray, tolerance: float,
     # cap (residual 0.2, gains rho F / e up to 17)
     e = H.exposed_fraction()[:, None]
     Be, rho = H.Be * e, H.rho * e
+    B = H.B.copy()
+    Ht = np.zeros((n, 3))
     residual, it = np.inf, 0
     for it in range(1, max_iterations + 1):
         if tick is not None:
             tick("solve", min(1.0, it / max_iterations), f"iteration {it}")
+        # the gather channel by channel from a contiguous column: a (links, 3) product
+        # and strided bincount weights took 3x as long (the DRAFT Cornell box's four
+        # systems, replayed: 0.53-0.69 s, this way 0.18-0.25 s)
+        Bt = np.ascontiguousarray(B.T)
         G = Hd.copy()
-        FB = F[:, None] * B[src] / exposed
         for c in range(3):
-            G[:, c] += np.bincount(recv, FB[:, c], minlength=n)
+            G[:, c] += np.bincount(recv, Fe * Bt[c][src], minlength=n)
         Ht = G
         for lev, par in pushes:
             Ht[lev] += Ht[par]
