@@ -101,11 +101,12 @@ def keyed_uniform(keys: np.ndarray, seed: int) -> np.ndarray:
     return (z >> np.uint64(11)).astype(np.float64) * 2.0 ** -53
 
 
-def ordered_map(fn, items, threads: int, poll=None, occ=None):
+def ordered_map(fn, items, threads: int, poll=None, occ=None, fork: bool = True):
     """Yield ``fn(item)`` for each item, in order, computed on up to ``threads`` workers:
     forked processes where the platform forks (:func:`forked_imap`; ``occ``, the
     :class:`~solver.visibility.Occluders` the items trace against, gets the workers' ray
-    counts), threads elsewhere; in line when ``threads`` < 2, on a worker, or for one
+    counts), threads elsewhere or with ``fork=False`` (array work without rays, which
+    numpy runs without the GIL); in line when ``threads`` < 2, on a worker, or for one
     item. ``poll(i)`` runs on the calling thread before item ``i`` is started (or, in
     processes, about every 0.1 s with the count of items done) -- the place for progress
     reports and the cancel check; an exception it raises stops the loop."""
@@ -116,7 +117,7 @@ def ordered_map(fn, items, threads: int, poll=None, occ=None):
                 poll(i)
             yield fn(it)
         return
-    if CAN_FORK and len(items) >= FORK_MIN_ITEMS:
+    if fork and CAN_FORK and len(items) >= FORK_MIN_ITEMS:
         yield from forked_imap(fn, items, threads, poll, occ, window=2 * threads)
         return
     work = as_worker(fn)

@@ -52,6 +52,7 @@ from .visibility import Occluders
 ORACLE_INSET = 0.9    # oracle points: the receiver's corners moved 10 % towards its centre
 CHUNK = 1 << 17       # pairs evaluated per array step
 PIECE = 1 << 13       # pairs per shadow-ray batch (the unit of work of a worker thread)
+ORACLE_SPLIT = 1 << 12  # pairs per worker thread, at least, when the oracle is split
 NEAR_RATIO = 0.05     # a link is "near" when A_q > NEAR_RATIO pi r^2 ...
 NEAR_FACTOR = 4       # ... and gets this many times the shadow rays
 DIM_LINK = 1.0        # links bringing less than this x eps get fewer samples (at least one)
@@ -288,7 +289,19 @@ class Refiner:
         """(k, points) exact unoccluded form factors from the receiver's centre and
         (slightly inset) corners to the source, the source clipped to the point's
         hemisphere for PARTIAL pairs (the disk estimate is far off for large, near
-        sources); ``points``: the centre's only with 1."""
+        sources); ``points``: the centre's only with 1. A large set is split over the
+        worker threads (pure array work, no rays: numpy runs it without the GIL, and the
+        result is the same however it is split)."""
+        parts = min(self.threads, len(p) // ORACLE_SPLIT)
+        if parts < 2:
+            return self._oracle_part(p, q, code, points)
+        cut = np.linspace(0, len(p), parts + 1).astype(np.int64)
+        return np.concatenate(list(ordered_map(
+            lambda s: self._oracle_part(p[s], q[s], code[s], points),
+            [slice(a, b) for a, b in zip(cut[:-1], cut[1:])], parts, fork=False)))
+
+    def _oracle_part(self, p: np.ndarray, q: np.ndarray, code: np.ndarray, points: int
+                     ) -> np.ndarray:
         H = self.H
         cp = H.centre[p][:, None]
         pts = np.concatenate([cp, cp + ORACLE_INSET * (H.tri[p] - cp)], 1)[:, :points]

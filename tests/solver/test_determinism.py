@@ -24,12 +24,13 @@ def test_two_solves_are_identical():
 
 def test_thread_count_does_not_change_the_bake(monkeypatch):
     """Shadow-ray batches run on worker threads (solver.parallel) with their own seeded
-    generators: one thread and two give the same arrays. Small batches make this scene
-    split into many."""
+    generators, and the oracle's form factors are split over the threads: one thread and
+    two give the same arrays. Small batches make this scene split into many."""
     import solver.final_gather as fg
     import solver.refine as rf
     monkeypatch.setattr(fg, "BATCH_PAIRS", 700)
     monkeypatch.setattr(rf, "PIECE", 50)
+    monkeypatch.setattr(rf, "ORACLE_SPLIT", 16)
     floor = grid(8, (-1, -1, 0), (2, 0, 0), (0, 2, 0))
     box = grid(2, (-0.2, -0.2, 0.4), (0, 0.4, 0), (0.4, 0, 0))
     T = np.concatenate([floor, box])
