@@ -340,21 +340,23 @@ def test_office_lod_simplifies_the_far_group(office2):
 def test_office_lod_per_vertex_within_the_solvers_seed_noise(office2):
     """The solver's own yardstick: a sub-scene changed by LOD is another random
     realisation of its refinement and final gather, and two LOD-off bakes with different
-    seeds already differ per vertex (by ~8 % RMS at DRAFT, ~9 % over the far group). Over
+    seeds already differ per vertex (by ~9 % RMS at DRAFT, ~9 % over the far group). Over
     the simplified group, LOD on against LOD off differs by at most 3 points more than
-    that (10 % measured; 23 % when its corners took the normals of the stand-in faces
-    around their vertices); the unsimplified group's solve is the same one, bit for bit."""
+    that (11.5 % measured against 9.2 %; 23 % when its corners took the normals of the
+    stand-in faces around their vertices); the unsimplified group's solve is the same
+    one, bit for bit."""
     m = office2
     assert m["rms_far"] <= m["noise_far"] + 0.03
     assert m["rms"] <= m["noise"] + 0.03
 
 
 @pytest.mark.xfail(strict=True, reason="issue 7's literal target: per-vertex RMS LOD on vs off "
-                   "is 6.9 % at DRAFT on office x2 without contact corners (target 3 %), while "
-                   "LOD off with seed 1 against seed 0 differs by 7.9 %: at DRAFT the "
+                   "is 8.0 % at DRAFT on office x2 without contact corners (target 3 %), while "
+                   "LOD off with seed 1 against seed 0 differs by 8.8 %: at DRAFT the "
                    "solver's seed-to-seed noise alone is above the target (see "
                    "test_office_lod_per_vertex_within_the_solvers_seed_noise). At MEDIUM "
-                   "(noise 2.1 %) LOD differs by 4.6 %: the far plant's decimated leaves, "
+                   "(noise 2.1 %) LOD differed by 4.6 % (measured before footprint pieces "
+                   "went to the nearest cluster): the far plant's decimated leaves, "
                    "9.6 % (their noise 2.8 %)")
 def test_office_lod_per_vertex_within_3_percent(office2):
     assert office2["rms"] < 0.03
