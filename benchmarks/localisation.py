@@ -138,8 +138,8 @@ def main() -> None:
             indirect = d_ind = float("nan")
             if dim is not None:
                 # the same method on the dim scene: its incident light is the direct light
-                probe, _, _ = run(dim, st, "LOCALISED" if method.startswith("LOC")
-                                  else "HIERARCHICAL")
+                # (its flux only: no final gather at the corners)
+                probe = (solve_localised if method.startswith("LOC") else solve)(dim, st)
                 indirect = float(sol.flux()["incident"].max()
                                  - probe.flux()["incident"].max())
                 if method == "HIERARCHICAL":

@@ -30,7 +30,8 @@ field      shape/dtype  meaning
 =========  ===========  ======================================================================
 tri        (m,3,3) f8   piece triangles, winding as the input's front face
 source     (m,) i8      an input triangle of the piece's region (attributes come from it)
-label      (m,) i8      footprint label holding the piece (lowest if several); -1: none
+label      (m,) i8      footprint label holding the piece (if several: the label whose box,
+                        when ``boxes`` are given, is nearest, else the lowest); -1: none
 region     (m,) i8      planar region id (as ``find_regions``/``prepare`` number them)
 =========  ===========  ======================================================================
 
@@ -43,6 +44,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .geometry import box_distance
 from .surfaces import (COPLANAR_COS, _CHUNK, _drop_straight_vertices, _plane_basis,
                        cdt_arrays, find_regions)
 
@@ -70,12 +72,15 @@ class Pieces:
 
 
 def detach(triangles: np.ndarray, group: np.ndarray,
-           footprints: Sequence[tuple[np.ndarray, int]]) -> Pieces:
+           footprints: Sequence[tuple[np.ndarray, int]],
+           boxes: tuple[np.ndarray, np.ndarray] | None = None) -> Pieces:
     """Cut the footprints out of the regions of ``triangles`` whose plane they lie in.
 
     A footprint touches a region when its normal agrees with the region's (within
     ``COPLANAR_COS``), its vertices lie on the region's plane (within ``PLANE_REL_TOL`` of
-    the scene size) and its box overlaps the region's box.
+    the scene size) and its box overlaps the region's box. ``boxes``: (box_min, box_max),
+    (L,3) each, per label: a piece held by several footprints takes the label whose box
+    is nearest its centroid (the lowest on a tie) instead of the lowest.
     """
     triangles = np.asarray(triangles, np.float64)
     group = np.asarray(group)
@@ -125,7 +130,7 @@ def detach(triangles: np.ndarray, group: np.ndarray,
             members = R.members(r)
             t3, lab = _cut_region(triangles[members[0], 0], rn[r], R.area[members].sum(),
                                   R.boundary(r), R.vpos, [polys[f] for f in cuts[r]],
-                                  labels[cuts[r]], delaunay_2d_cdt)
+                                  labels[cuts[r]], delaunay_2d_cdt, boxes)
             out_tri.append(t3)
             out_src.append(np.full(len(t3), members[0], np.int64))
             out_lab.append(lab)
@@ -284,8 +289,9 @@ def _split_points(pts, a, b, apex, scale):
     return mid
 
 
-def _cut_region(origin, nrm, area, edges_v, vpos, polys, labels, cdt):
-    """Pieces of one region cut by its footprints: (m, 3, 3) triangles and (m,) labels.
+def _cut_region(origin, nrm, area, edges_v, vpos, polys, labels, cdt, boxes=None):
+    """Pieces of one region cut by its footprints: (m, 3, 3) triangles and (m,) labels
+    (``boxes`` as for :func:`detach`).
 
     edges_v: (b, 2) the region's oriented boundary edges as vertex ids into vpos (d, 3).
     """
@@ -444,12 +450,19 @@ def _cut_region(origin, nrm, area, edges_v, vpos, polys, labels, cdt):
     good = np.abs(cr) > DEGENERATE_REL * longest
     t3 = t3[good]
 
-    # label by the footprint holding the centroid (lowest label wins)
+    # label by the footprint holding the centroid: of several, the lowest label or, with
+    # boxes, the label whose box is nearest (footprints in label order, strict < for ties)
     cen = pts[tri[good]].mean(1)
     lab = np.full(len(t3), -1, np.int64)
-    for f in np.argsort(labels, kind="stable")[::-1]:
+    best = np.full(len(t3), np.inf)
+    c3 = t3.mean(1)
+    for f in np.argsort(labels, kind="stable"):
         p = polys2[f]
         e = np.roll(p, -1, 0) - p
         side = e[:, 0] * (cen[:, None, 1] - p[:, 1]) - e[:, 1] * (cen[:, None, 0] - p[:, 0])
-        lab[(side > 0).all(1)] = labels[f]
+        key = (np.full(len(t3), float(labels[f])) if boxes is None else
+               box_distance(c3, boxes[0][labels[f]], boxes[1][labels[f]]))
+        take = (side > 0).all(1) & (key < best)
+        lab[take] = labels[f]
+        best[take] = key[take]
     return t3, lab

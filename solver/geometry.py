@@ -47,6 +47,11 @@ def radii(tri: np.ndarray, centre: np.ndarray) -> np.ndarray:
     return np.linalg.norm(tri - centre[:, None], axis=2).max(1)
 
 
+def box_distance(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(m,) distances of points x (m,3) from the box [lo, hi] (0 inside)."""
+    return np.linalg.norm(np.maximum(np.maximum(lo - x, x - hi), 0.0), axis=1)
+
+
 def subdivide(tri: np.ndarray) -> np.ndarray:
     """4-way midpoint subdivision (thesis Figure 3.4), keeping the winding.
 

@@ -28,9 +28,12 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
    footprints).
 4. **detach** (§4.3.2) — :func:`solver.detach.cut` cuts the footprints out of the
    environment's planar regions with the CDT; the pieces inside join their cluster -- a
-   piece inside several footprints the nearest of their clusters (:func:`_nearest_owner`:
-   the floor under a chair standing in its desk's footprint is the chair's, whose solve
-   alone carries the chair's bounce onto it exactly).
+   piece inside several footprints the nearest of their clusters (the floor under a
+   chair standing in its desk's footprint is the chair's, whose solve alone carries the
+   chair's bounce onto it exactly; by the lowest label, 2 of a 4-office floor's 6
+   clusters had no floor of their own, and an 8-office floor at DRAFT 8.9 % less
+   inter-reflected light than the one-solve bake, 139.2 W against 152.8 W; this way
+   150.6 W).
 5. **solve** (§4.3.3), *coupled* so that no energy is lost (the thesis's second drawback):
 
    - the environment sub-scene: every environment surface (the pieces under clusters
@@ -101,11 +104,10 @@ import numpy as np
 
 from .cluster import cluster as find_clusters
 from .cluster import environment_mask, overlap_pairs
-from .detach import PLANE_REL_TOL
 from .detach import detach as cut
 from .errors import Cancelled, SolverError
 from .footprint import footprint_on_plane, light_vertices
-from .geometry import normals_areas, radii, subdivide
+from .geometry import box_distance, normals_areas, radii, subdivide
 from . import lod
 from .lights import intensity, radiance, shape_area, sun_irradiance
 from .scene import CLUSTER, ENVIRONMENT, SUN, Lights, SolverScene
@@ -604,9 +606,7 @@ def _radius_and_distance(tri: np.ndarray, c: np.ndarray, box_min: np.ndarray,
                          box_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(m,) radii of triangles tri (m,3,3) about their centres c (m,3), and (m,) the
     centres' distances from the box [box_min, box_max] (0 inside)."""
-    r = radii(tri, c)
-    d = np.linalg.norm(np.maximum(np.maximum(box_min - c, c - box_max), 0.0), axis=1)
-    return r, d
+    return radii(tri, c), box_distance(c, box_min, box_max)
 
 
 def incident_bound(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max: np.ndarray,
@@ -728,37 +728,6 @@ def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np
     return Hh.tri[e], Hh.exposed_B(e) / np.pi
 
 
-def _nearest_owner(x: np.ndarray, label: np.ndarray, sp: "Split") -> np.ndarray:
-    """(m,) the cluster each footprint piece (centroid x (m,3); label (m,) from the cut:
-    the lowest of the footprints that hold it, -1 for none) is solved with: of the
-    clusters whose footprints hold it, the one whose box is nearest (the lowest on a tie).
-    The floor under and beside an object gets its bounced light from it, and only the
-    object's own solve carries that light exactly (a shell proxy spreads it over its box).
-    By the lowest label, 2 of a 4-office floor's 6 clusters (chairs standing in their
-    desks' footprints) had no floor of their own, and an 8-office floor at DRAFT had
-    8.9 % less inter-reflected light than the one-solve bake (139.2 W against 152.8 W;
-    this way 150.6 W)."""
-    out = label.copy()
-    on = np.flatnonzero(label >= 0)
-    xs = x[on]
-    best = np.full(len(on), np.inf)
-    ext = float(np.ptp(np.concatenate([sp.box_min, sp.box_max, xs]), axis=0).max())
-    tol = PLANE_REL_TOL * ext
-    for k in range(sp.n_clusters):          # a loop over clusters and their footprints
-        d = np.linalg.norm(np.maximum(np.maximum(sp.box_min[k] - xs, xs - sp.box_max[k]),
-                                      0.0), axis=1)
-        for _, poly in sp.footprints[k]:
-            n = np.cross(poly[1] - poly[0], poly[2] - poly[0])
-            n = n / np.linalg.norm(n)
-            inside = np.abs((xs - poly[0]) @ n) <= tol
-            for i, e in enumerate(np.roll(poly, -1, 0) - poly):   # convex, counter-clockwise
-                inside &= np.cross(e, xs - poly[i]) @ n >= -tol
-            take = inside & (d < best)
-            out[on[take]] = k
-            best[take] = d[take]
-    return out
-
-
 def _supports(scene: SolverScene, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Objects stacked on others among ``rows`` (a monitor on a table), for recursive
     localisation (§4.5: "clusters that contain objects stacked on top of other objects").
@@ -865,8 +834,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     er = np.flatnonzero(recv_env)
     group = _groups(scene)
     pc = cut(scene.triangles[er], group[er],
-             [(poly, k) for k in range(c) for (_, poly) in sp.footprints[k]])
-    pc = replace(pc, label=_nearest_owner(pc.tri.mean(1), pc.label, sp))
+             [(poly, k) for k in range(c) for (_, poly) in sp.footprints[k]],
+             boxes=(sp.box_min, sp.box_max))
     src = er[pc.source]
     n_p = len(pc.tri)
     whole = (pc.label < 0) & (np.abs(pc.tri - scene.triangles[src]).max(axis=(1, 2)) == 0)

@@ -122,6 +122,30 @@ def test_overlapping_footprints_go_to_lower_label():
     assert min_angles(P.tri).min() >= MIN_ANGLE_DEG
 
 
+def test_with_boxes_a_piece_in_several_footprints_takes_the_nearest_box():
+    """The localised solve gives the cut the clusters' boxes: a piece held by several
+    footprints takes the label whose box is nearest its centroid (the floor under a chair
+    standing in its desk's footprint is the chair's), the lowest on a tie; a piece in one
+    footprint keeps it, one in none stays -1."""
+    from solver.geometry import box_distance
+
+    big = np.array([[0.1, 0.1, 0], [1.9, 0.1, 0], [1.9, 1.9, 0], [0.1, 1.9, 0]])
+    small = np.array([[1.0, 1.0, 0], [1.8, 1.0, 0], [1.8, 1.8, 0], [1.0, 1.8, 0]])
+    box_min = np.array([[0.2, 0.2, 0], [0.0, 0.0, 0], [1.4, 1.4, 0]])   # labels 0, 1 (unused), 2
+    box_max = np.array([[1.1, 1.1, 1], [0.0, 0.0, 0], [1.6, 1.6, 1]])
+    P = detach(FLOOR, np.zeros(len(FLOOR), np.int64), [(big, 0), (small, 2)],
+               boxes=(box_min, box_max))
+    c = P.tri.mean(1)
+    in_big = (c[:, :2] > 0.1).all(1) & (c[:, :2] < 1.9).all(1)
+    in_small = (c[:, :2] > 1.0).all(1) & (c[:, :2] < 1.8).all(1)
+    nearer = box_distance(c, box_min[2], box_max[2]) < box_distance(c, box_min[0], box_max[0])
+    want = np.where(in_big & in_small & nearer, 2, np.where(in_big, 0, np.where(in_small, 2, -1)))
+    np.testing.assert_array_equal(P.label, want)
+    assert (P.label == 2).sum() > 0 and ((P.label == 0) & in_small).sum() > 0  # both sides
+    plain = detach(FLOOR, np.zeros(len(FLOOR), np.int64), [(big, 0), (small, 2)])
+    assert not (plain.label == 2).any()                  # without boxes: the lowest label
+
+
 def test_small_footprint_on_large_floor_is_graded():
     big = FLOOR * 50.0                                          # 100 m floor, 10 cm footprint
     hexa = (HEXAGON - [0.7, 0.8, 0]) / 3.0 + [31.0, 47.0, 0]

@@ -300,28 +300,3 @@ def test_a_coupling_round_keeps_the_fixed_emitters_that_light_its_cluster():
     assert per[4:].max(1).sum() <= 0.01 * per.max(1).sum()
     np.testing.assert_array_equal(b, per[kept])
 
-
-def test_a_piece_in_several_footprints_is_solved_with_the_nearest_cluster():
-    """The cut labels a piece by the lowest footprint that holds it; the localised solve
-    gives it to the cluster whose box is nearest among those whose footprints hold it (the
-    floor under a chair standing in its desk's footprint is the chair's), the lowest on a
-    tie; pieces in no footprint, or in one only, keep their label."""
-    from types import SimpleNamespace
-
-    from solver.localise import _nearest_owner
-
-    def square(x0, y0, x1, y1):
-        return np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]], float)
-
-    sp = SimpleNamespace(n_clusters=2, box_min=np.array([[0, 0, 0], [2, 2, 0]], float),
-                         box_max=np.array([[1, 1, 1], [2.5, 2.5, 1]], float),
-                         footprints=[[(0, square(-1, -1, 3, 3))], [(0, square(1.5, 1.5, 3, 3))]])
-    x = np.array([[0.5, 0.5, 0],      # under box 0, in footprint 0 only
-                  [2.2, 2.2, 0],      # under box 1, in both
-                  [1.6, 1.6, 0],      # in both, nearer box 1 (0.57 m against 0.85 m)
-                  [1.75, 1.0, 0],     # beside both: in footprint 0 only
-                  [1.5, 1.5, 0],      # in both (on footprint 1's edge), as near to either box
-                  [4.0, 4.0, 0],      # in none
-                  [2.2, 2.2, 0.5]])   # off the footprints' plane
-    label = np.array([0, 0, 0, 0, 0, -1, 0])
-    np.testing.assert_array_equal(_nearest_owner(x, label, sp), [0, 1, 1, 0, 0, -1, 0])
