@@ -50,6 +50,7 @@ from .scene import Lights
 from .visibility import Occluders
 
 ORACLE_INSET = 0.9    # oracle points: the receiver's corners moved 10 % towards its centre
+RECIPROCITY_NEAR = 0.5  # receivers with radius > this x the distance: reciprocity checked
 CHUNK = 1 << 17       # pairs evaluated per array step
 PIECE = 1 << 13       # pairs per shadow-ray batch (the unit of work of a worker thread)
 ORACLE_SPLIT = 1 << 12  # pairs per worker thread, at least, when the oracle is split
@@ -221,7 +222,7 @@ class Refiner:
         F4[sure] = self._oracle(p[sure], q[sure], code[sure], 1)  # in all 4 columns: the
         # sure pairs' mean form factor (their light) is the centre's, their variation 0
         Fc = F4[:, 0]
-        var, src_term = self._variation(p, q, F4)
+        var, src_term = self._variation(p, q, code, F4)
         # the receiver's variation (how badly a constant link misrepresents it); the
         # source's own (its size for its distance, the spread of its solved radiosity
         # once known) and, for a source partly inside a closed object (a floor element
@@ -312,15 +313,34 @@ class Refiner:
                                              H.normal[q[part]])
         return F4
 
-    def _variation(self, p: np.ndarray, q: np.ndarray, F4: np.ndarray
+    def _variation(self, p: np.ndarray, q: np.ndarray, code: np.ndarray, F4: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
-        """(k,) each, per unit source radiosity: the oracle's variation of the form factor
-        over the receiver, and the source's size term (its centre's form factor times
-        its area over pi r^2)."""
+        """(k,) each, per unit source radiosity: the form factor's variation over the
+        receiver, and the source's size term (its centre's form factor times its area
+        over pi r^2).
+
+        The variation is the oracle's spread over its points or, for a receiver large
+        for its distance to the source (radius over RECIPROCITY_NEAR x that distance),
+        the disagreement with reciprocity if larger: ``|F_qp A_q / A_p - F_pq|``, F_qp
+        the oracle run from the source's points to the receiver. A source small and near
+        for the receiver's size lies between its points, which all see it faintly or not
+        at all: a 1 m emitter 1.3 cm above a 1.2 m floor root had its quarters linked at
+        the root with a spread of 0.004 where F_pq is 0.17, the floor under its edge was
+        never split and received 13.8 W of the 10 W emitted (exactly 9.985 W). From the
+        source's side the receiver is a large, near triangle, which the contour integral
+        takes exactly. Far pairs need not: their oracle points see the source alike."""
         H = self.H
-        r2 = ((H.centre[q] - H.centre[p]) ** 2).sum(1)
+        d = H.centre[q] - H.centre[p]
+        r2 = (d * d).sum(1)
         src_term = F4[:, 0] * np.minimum(1.0, H.area[q] / (np.pi * np.maximum(r2, 1e-300)))
-        return F4.max(1) - F4.min(1), src_term
+        var = F4.max(1) - F4.min(1)
+        near = np.flatnonzero(H.radius[p] ** 2 > RECIPROCITY_NEAR ** 2 * r2)
+        if len(near) and F4.shape[1] > 1:
+            pn, qn = p[near], q[near]
+            Fqp = self._oracle(qn, pn, code[near]).mean(1)
+            var[near] = np.maximum(var[near],
+                                   np.abs(Fqp * H.area[qn] / H.area[pn] - F4[near].mean(1)))
+        return var, src_term
 
     def roulette(self, p: np.ndarray, q: np.ndarray, code: np.ndarray, light: np.ndarray,
                  gain: np.ndarray, light_max: np.ndarray, gain_max: np.ndarray
@@ -463,7 +483,8 @@ class Refiner:
         b = b[error(kernel)[b] > eps]
         if len(b):
             p, q = L.recv[b], L.src[b]
-            var, src_term = self._variation(p, q, self._oracle(p, q, self.facing(p, q)))
+            code = self.facing(p, q)
+            var, src_term = self._variation(p, q, code, self._oracle(p, q, code))
             L.kernel[b] = kernel[b] = np.maximum(L.kernel[b], np.maximum(var, src_term))
             L.bound[b] = False
         err = error(kernel)

@@ -25,6 +25,24 @@ def parallel_rectangles(X: float, Y: float) -> float:
         - X * np.arctan(X) - Y * np.arctan(Y))
 
 
+def offset_parallel_rectangles(r1, r2, h: float) -> float:
+    """A_1 F_12 between parallel rectangles r1 = (x0, x1, y0, y1) and r2 at distance h,
+    any offset: the corner function summed with alternating signs (Ehlert & Smith 1993),
+    G = x s_y atan(x / s_y) + y s_x atan(y / s_x) - h^2 / 2 ln(x^2 + y^2 + h^2), with
+    s_y = sqrt(y^2 + h^2), s_x = sqrt(x^2 + h^2)."""
+    def G(x, y):
+        sy, sx = np.sqrt(y * y + h * h), np.sqrt(x * x + h * h)
+        return (x * sy * np.arctan(x / sy) + y * sx * np.arctan(y / sx)
+                - 0.5 * h * h * np.log(x * x + y * y + h * h))
+    total = 0.0
+    for i, x in enumerate(r1[:2]):
+        for j, y in enumerate(r1[2:]):
+            for k, u in enumerate(r2[:2]):
+                for m, v in enumerate(r2[2:]):
+                    total += (-1) ** (i + j + k + m) * G(x - u, y - v)
+    return total / (2 * np.pi)
+
+
 def perpendicular_rectangles(W: float, H: float) -> float:
     """Perpendicular rectangles sharing an edge of length l, W = w/l, H = h/l (Howell C-14)."""
     A = W * np.arctan(1 / W) + H * np.arctan(1 / H) - np.sqrt(H * H + W * W) * np.arctan(

@@ -5,17 +5,18 @@ import pytest
 from solver import Lights, SolverScene, SolverSettings, solve
 from solver.visibility import Occluders
 
-from solver_scenes import grid, open_box, parallel_rectangles, perpendicular_rectangles
+from solver_scenes import (grid, offset_parallel_rectangles, open_box, parallel_rectangles,
+                           perpendicular_rectangles)
 
 
-def _transfer(receiver, emitter):
+def _transfer(receiver, emitter, preset="MEDIUM"):
     """Mean irradiance on `receiver` from an emitter of radiosity 1: the form factor."""
     T = np.concatenate([receiver, emitter])
     n = len(receiver)
     sc = SolverScene.build(T, rho=0.0, emission=np.r_[np.zeros(n), np.ones(len(emitter))][:, None] / np.pi * np.ones(3),
                            emission_two_sided=False, object_id=np.r_[np.zeros(n), np.ones(len(emitter))],
                            baked=np.r_[np.ones(n), np.zeros(len(emitter))].astype(bool))
-    sol = solve(sc, SolverSettings.preset("MEDIUM"))
+    sol = solve(sc, SolverSettings.preset(preset))
     sel = np.zeros(len(T), bool)
     sel[:n] = True
     return sol.flux(sel)["incident"][0] / (np.abs(np.cross(receiver[:, 1] - receiver[:, 0], receiver[:, 2] - receiver[:, 0])).sum() / 2)
@@ -26,6 +27,19 @@ def test_coaxial_parallel_squares():
     emit = grid(1, (0, 0, 1), (0, 1, 0), (1, 0, 0))  # facing down
     F = _transfer(recv, emit)
     assert F == pytest.approx(parallel_rectangles(1.0, 1.0), rel=0.01)
+
+
+@pytest.mark.parametrize("gap", [0.0128, 0.03, 0.2])
+def test_a_large_emitter_just_above_a_floor_root(gap):
+    """A 1.02 m emitter a centimetre over a 1.2 m floor of two roots: the floor must be
+    split under the emitter's edge although the oracle's points on a root, far from the
+    emitter's quarters, see them faintly (it received 13.8 W of the 10 W emitted)."""
+    recv = grid(1, (-0.6, -0.6, 0), (1.2, 0, 0), (0, 1.2, 0))
+    emit = grid(1, (-0.51, -0.51, gap), (0, 1.02, 0), (1.02, 0, 0))  # facing down
+    F = _transfer(recv, emit, "DRAFT")
+    exact = offset_parallel_rectangles((-0.6, 0.6, -0.6, 0.6), (-0.51, 0.51, -0.51, 0.51),
+                                       gap) / 1.2 ** 2
+    assert F == pytest.approx(exact, rel=0.01)
 
 
 def test_perpendicular_rectangles_sharing_an_edge():
