@@ -322,7 +322,10 @@ class Refiner:
         The variation is the oracle's spread over its points or, for a receiver large
         for its distance to the source (radius over RECIPROCITY_NEAR x that distance),
         the disagreement with reciprocity if larger: ``|F_qp A_q / A_p - F_pq|``, F_qp
-        the oracle run from the source's points to the receiver. A source small and near
+        the oracle run from the source's points to the receiver, where the source is the
+        smaller (sampling the smaller element and integrating the larger exactly is the
+        better estimate; the other way the reverse one is the worse and would only split
+        what needs no splitting). A source small and near
         for the receiver's size lies between its points, which all see it faintly or not
         at all: a 1 m emitter 1.3 cm above a 1.2 m floor root had its quarters linked at
         the root with a spread of 0.004 where F_pq is 0.17, the floor under its edge was
@@ -334,7 +337,8 @@ class Refiner:
         r2 = (d * d).sum(1)
         src_term = F4[:, 0] * np.minimum(1.0, H.area[q] / (np.pi * np.maximum(r2, 1e-300)))
         var = F4.max(1) - F4.min(1)
-        near = np.flatnonzero(H.radius[p] ** 2 > RECIPROCITY_NEAR ** 2 * r2)
+        near = np.flatnonzero((H.radius[p] ** 2 > RECIPROCITY_NEAR ** 2 * r2)
+                              & (H.area[q] < H.area[p]))
         if len(near) and F4.shape[1] > 1:
             pn, qn = p[near], q[near]
             Fqp = self._oracle(qn, pn, code[near]).mean(1)
