@@ -82,7 +82,7 @@ class FinalGather:
         return out + direct
 
     def transfer(self, root: np.ndarray, bary: np.ndarray, sink,
-                 link_visibility=False, descend=1.0) -> np.ndarray:
+                 link_visibility=False, descend=1.0, analytic=True) -> np.ndarray:
         """The final gather as weights, independent of the radiosities. For points (root
         rows (k,), barycentrics (k,3)) calls ``sink(point (m,), source element (m,), F V
         (m,))`` batch by batch -- F the exact form factor from the point times the link's
@@ -93,7 +93,8 @@ class FinalGather:
         wholly hidden, take that instead of tracing (for the leaves' gather inside the
         solve, not for output points, whose shadows must be sharp); a bool, or one per
         point. ``descend``: pairs that bring a point more than ``descend`` times
-        ``bright`` descend to the source's children (:meth:`_descend`); inf: none."""
+        ``bright`` descend to the source's children (:meth:`_descend`); inf: none.
+        ``analytic``: False leaves out the analytic lights (zeros returned)."""
         H = self.H
         k = len(root)
         out = np.zeros((k, 3))
@@ -209,7 +210,7 @@ class FinalGather:
         for pp, q, fv in ordered_map(batch, range(0, total, BATCH_PAIRS), self.threads, poll,
                                      self.occ):
             sink(pp, q, fv)
-        if len(self.analytic):
+        if analytic and len(self.analytic):
             out += self.direct(x, n)
         return out
 

@@ -36,6 +36,9 @@ from .geometry import (cosine_directions, normals_areas, points_at, radii, sampl
                        subdivide)
 
 PROBE_RAYS = 16   # exposure probe rays per element
+CORNER_INSET = 1e-3  # corner probes: the corners moved this much of the way to the centroid
+SLIVER = 0.5      # exposed points counted for an element whose probes all started inside
+                  # but one of whose corners lies outside (see probe_exposure)
 
 
 class Hierarchy:
@@ -148,7 +151,32 @@ class Hierarchy:
         pts = points_at(self.tri[rows], sample_bary(len(rows), K, rng)).reshape(-1, 3)
         nrm = np.repeat(self.normal[rows], K, 0)
         inside = occ.inside(pts, cosine_directions(nrm, rng), nrm).reshape(-1, K)
-        self.set_exposure(rows, K - inside.sum(1), K)
+        exposed = (K - inside.sum(1)).astype(float)
+        # an element whose points all started inside may still reach out of the object
+        # by a sliver along its edge (a floor element under a box's side)
+        none = np.flatnonzero(exposed == 0)
+        if len(none):
+            _, out = self.outside_corners(rows[none], occ, rng)
+            exposed[none[out.any(1)]] = SLIVER
+        self.set_exposure(rows, exposed, K)
+
+    def outside_corners(self, rows: np.ndarray, occ, rng: np.random.Generator
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """The corners of element rows moved :data:`CORNER_INSET` of the way to their
+        centroids, (k,3,3), and (k,3) which of them lie outside every closed object.
+
+        Against convex closed objects this tells an element wholly inside (every corner
+        inside) from one reaching out by a sliver that its stratified points missed: the
+        part of a triangle outside a convex set holds one of its corners. A floor
+        element under a box's side, 9 cm across with its 16 points under the box, was
+        taken for wholly enclosed, radiated nothing, and was never split: the box side's
+        corners on the floor, which see the floor within a hair of the box's foot, lost
+        the floor's half of their light (E/pi 0.117 where Cycles finds 0.235)."""
+        c = self.centre[rows][:, None]
+        pts = c + (1.0 - CORNER_INSET) * (self.tri[rows] - c)
+        nrm = np.repeat(self.normal[rows], 3, 0)
+        inside = occ.inside(pts.reshape(-1, 3), cosine_directions(nrm, rng), nrm)
+        return pts, ~inside.reshape(-1, 3)
 
     def set_exposure(self, rows: np.ndarray, exposed: np.ndarray, samples: int) -> None:
         """The exposure of element rows from ``exposed`` (per row) of ``samples`` points

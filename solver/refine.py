@@ -42,7 +42,7 @@ from .errors import Cancelled
 from .form_factors import (FULL, NONE, PARTIAL, facing, facing_grid,
                            point_to_clipped_triangle, point_to_triangle,
                            point_to_triangle_bound)
-from .geometry import points_at, sample_bary, sample_bary_pairs
+from .geometry import cosine_directions, points_at, sample_bary, sample_bary_pairs
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
 from .parallel import ordered_map
@@ -499,25 +499,66 @@ class Refiner:
         return p, q
 
     # -- analytic lights ------------------------------------------------------------------
+    def _outside(self, p: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """(k, K) which of the points x (k,K,3) on elements p (k,) lie outside every closed
+        object: all of them on an element found wholly exposed, each one probed (a ray,
+        as :meth:`Hierarchy.probe_exposure`) on the others. The elements are probed
+        first."""
+        H = self.H
+        H.probe_exposure(p, self.occ, self.rng)
+        out = np.ones(x.shape[:2], bool)
+        part = np.flatnonzero(H.exposed_fraction(p) < 1.0)
+        if len(part):
+            K = x.shape[1]
+            nrm = np.repeat(H.normal[p[part]], K, 0)
+            out[part] = ~self.occ.inside(x[part].reshape(-1, 3),
+                                         cosine_directions(nrm, self.rng),
+                                         nrm).reshape(-1, K)
+        return out
+
     def refine_lights(self, lights: Lights, p: np.ndarray, li: np.ndarray) -> np.ndarray:
         """Direct irradiance (n,3) from point, spot and sun lights, stored on the elements
-        where the light's variation over the element (shadow edges included) is under eps."""
+        where the light's variation over the element (shadow edges included) is under eps.
+
+        As every element's gathered irradiance, it is its exposed part's: the mean over
+        the sample points outside closed objects (:meth:`_outside`). Averaged with the
+        points under a box, a floor element at the box's foot had e times its light and
+        its radiosity e^2 times (B = e rho H); with all its points under the box, none,
+        and the roulette then dropped every pair with that dark source: a sunlit box's
+        side lost the floor's light along its foot (a quarter of the closed form at a
+        corner on the floor)."""
         H = self.H
         Hd_parts = []
         K = self.light_samples
         while len(p):
             self.tick("link")
             k = len(p)
-            x = points_at(H.tri[p], sample_bary(k, K, self.rng)).reshape(-1, 3)
+            x = points_at(H.tri[p], sample_bary(k, K, self.rng))
             nrm = np.repeat(H.normal[p], K, 0)
             lk = np.repeat(li, K)
-            Ev = shadowed_irradiance(lights, lk, x, nrm, self.occ, self.rng).reshape(k, K, 3)
-            mean = Ev.mean(1)
+            Ev = shadowed_irradiance(lights, lk, x.reshape(-1, 3), nrm, self.occ,
+                                     self.rng).reshape(k, K, 3)
+            out = self._outside(p, x)
+            n_out = out.sum(1)
+            mean = (Ev * out[..., None]).sum(1) / np.maximum(n_out, 1)[:, None]
             lum = Ev.max(2)
-            err = H.weight[p] * H.boost[p] * (lum.max(1) - lum.min(1))
+            err = H.weight[p] * H.boost[p] * (np.where(out, lum, -np.inf).max(1)
+                                              - np.where(out, lum, np.inf).min(1))
+            err[n_out == 0] = 0.0
+            # partly exposed, but no sample outside: its light is unknown, not 0
+            blind = (n_out == 0) & (H.exposed_fraction(p) > 0)
             self.ray_bytes = k * K * RAY_BYTES
             floor = self.at_min_area(p) | self._over_budget()
-            ok = (err <= self.eps) | floor
+            ok = ((err <= self.eps) & ~blind) | floor
+            lone = np.flatnonzero(ok & blind)
+            if len(lone):
+                # at the minimum area: its light at a corner outside (Hierarchy.outside_corners)
+                cp, co = H.outside_corners(p[lone], self.occ, self.rng)
+                has = co.any(1)
+                y = cp[has, co[has].argmax(1)]
+                mean[lone[has]] = shadowed_irradiance(lights, li[lone[has]], y,
+                                                      H.normal[p[lone[has]]], self.occ,
+                                                      self.rng)
             Hd_parts.append((p[ok], mean[ok]))
             sp = p[~ok]
             H.ensure_children(sp)

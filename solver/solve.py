@@ -22,7 +22,7 @@ from .final_gather import FinalGather
 from .geometry import (barycentric, cosine_directions, normals_areas, point_keys, points_at,
                        sample_bary)
 from .gather import solve_system
-from .hierarchy import Hierarchy
+from .hierarchy import SLIVER, Hierarchy
 from .lights import area_emitters, power
 from .refine import Cancellation, Links, Refiner
 from .scene import AREA, SolverScene
@@ -285,7 +285,8 @@ def check_scene(scene: SolverScene) -> None:
         raise SolverError("no lights and no emitters: add a light or an emissive material")
 
 
-def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, tick):
+def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, tick,
+                 Hd: np.ndarray):
     """Solve once more with every leaf gathering at its centre through the links of its
     whole ancestor path, each re-evaluated there (the final gather's exact point form
     factor; shadow rays where the link's own rays found its source partly hidden) instead
@@ -309,6 +310,12 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     light over the whole leaf), and separate estimates of B and of e divide one's noise
     by the other: the contact lines' flicker. The parents' exposures are then pulled up
     from their children's (:meth:`Hierarchy.pull_exposure`).
+
+    The analytic lights' light is ``Hd`` (n,3), the refinement's, stored on the elements
+    where its variation was under the threshold, or at the minimum area: each one's
+    mean over its exposed part, where the leaf's centre is one point of it -- a leaf
+    at the minimum area across a box's shadow edge, its centre in the shadow, radiated
+    nothing, and the box's corner on the floor beside it lost the floor's light.
     Returns (Ht, iterations, residual)."""
     leaves = H.leaves
     rng = np.random.default_rng((settings.seed, 7933))
@@ -323,12 +330,20 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
         nrm = np.repeat(H.normal[pl], M, 0)
         out = ~gather.occ.inside(y.reshape(-1, 3), cosine_directions(nrm, rng),
                                  nrm).reshape(-1, M)
-        n_out = out.sum(1)
-        H.set_exposure(pl, n_out, M)
-        H.pull_exposure()
+        n_out = out.sum(1).astype(float)
         mean = (y * out[..., None]).sum(1) / np.maximum(n_out, 1)[:, None]
         d2 = np.where(out, ((y - mean[:, None]) ** 2).sum(-1), np.inf)
         x[part] = y[np.arange(len(pl)), d2.argmin(1)]
+        # none of its points outside: a sliver along an edge (Hierarchy.outside_corners)
+        # gathers at a corner outside, with a sliver's exposure; without one it is inside
+        lone = np.flatnonzero(n_out == 0)
+        if len(lone):
+            cp, co = H.outside_corners(pl[lone], gather.occ, rng)
+            has = co.any(1)
+            n_out[lone[has]] = SLIVER
+            x[np.flatnonzero(part)[lone[has]]] = cp[has, co[has].argmax(1)]
+        H.set_exposure(pl, n_out, M)
+        H.pull_exposure()
     # the leaves that gather: not wholly inside (their exposure e, n_out / M for the
     # partly enclosed ones, is the weight solve_system gives their gather)
     owner = np.flatnonzero(H.exposed_fraction(leaves) > 0)
@@ -339,16 +354,13 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     parts = []
     # a partly enclosed leaf's links were traced from points mostly inside: their
     # visibility says nothing about its points outside
-    direct = gather.transfer(root, bary, lambda pp, q, fv: parts.append((pp, q, fv)),
-                             link_visibility=~part[owner], descend=LEAF_DESCEND)
+    gather.transfer(root, bary, lambda pp, q, fv: parts.append((pp, q, fv)),
+                    link_visibility=~part[owner], descend=LEAF_DESCEND, analytic=False)
     pp, q, fv = (np.concatenate([p[i] for p in parts]) if parts else np.zeros(0, np.int64)
                  for i in range(3))
     keep = fv > 0
     links = Links(recv=leaves[owner[pp[keep]]], src=q[keep].astype(np.int64),
                   F=fv[keep], kernel=np.zeros(int(keep.sum())))
-    Hd = np.zeros((H.n, 3))
-    for ch in range(3):
-        Hd[leaves, ch] = np.bincount(owner, direct[:, ch], minlength=len(leaves))
     return solve_system(H, links, Hd, settings.residual_tolerance, settings.max_iterations,
                         tick)
 
@@ -496,7 +508,7 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
                          bright=eps)
     if settings.leaf_gather:
         tick("solve", 0.0, "gathering at the leaves")
-        Ht, iters, resid = _leaf_gather(H, gather, settings, tick)
+        Ht, iters, resid = _leaf_gather(H, gather, settings, tick, pad(Hd_elems))
         total_iters += iters
         clock.lap("solve")
 

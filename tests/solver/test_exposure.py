@@ -6,11 +6,11 @@ import numpy as np
 from solver import Lights
 from solver.final_gather import FinalGather
 from solver.gather import solve_system
-from solver.hierarchy import Hierarchy
+from solver.hierarchy import PROBE_RAYS, SLIVER, Hierarchy
 from solver.refine import Links
 from solver.visibility import Occluders
 
-from solver_scenes import point_to_polygon
+from solver_scenes import open_box, point_to_polygon
 
 
 def _one_root(tri, rho=0.5, Be=0.0):
@@ -28,6 +28,25 @@ def test_parent_exposure_is_the_unclamped_mean_of_its_childrens():
     H.pull_exposure()
     assert H.exposed_fraction()[0] == 0.25 / 4
     assert H.exposure[kids[1]] == Hierarchy.MIN_EXPOSURE
+
+
+def test_an_element_reaching_out_of_a_box_by_a_sliver_is_not_taken_for_enclosed():
+    """Floor triangles under a box standing on the floor: one whose corner reaches out
+    past the box's side by 2 % of its height (0.04 % of its area, missed by its 16
+    stratified probe points) is partly exposed; one wholly under the box is enclosed.
+    Taken for enclosed, the first radiated nothing and was never split, and the box
+    side's corners on the floor lost the floor's half of their light."""
+    box = open_box((0, 0, 0), (1, 1, 1), n=1)
+    floor = np.array([[(0.02, 0.02, 0), (0.98, 0.02, 0), (0.02, 1.02, 0)],
+                      [(0.04, 0.04, 0), (0.96, 0.04, 0), (0.04, 0.96, 0)]], float)
+    occ = Occluders(np.concatenate([box, floor]))
+    H = Hierarchy(floor, np.full((2, 3), 0.5), np.zeros((2, 3)), np.ones(2))
+    H.probe_exposure(np.arange(2), occ, np.random.default_rng(1))
+    e = H.exposed_fraction()
+    assert e[0] == SLIVER / PROBE_RAYS
+    assert e[1] == 0.0
+    _, outside = H.outside_corners(np.arange(2), occ, np.random.default_rng(2))
+    np.testing.assert_array_equal(outside, [[False, False, True], [False, False, False]])
 
 
 def test_a_partly_enclosed_emitter_emits_from_its_exposed_part_only():

@@ -219,3 +219,47 @@ def test_box_side_at_its_foot_on_a_sunlit_floor(preset):
     F = np.array([point_to_polygon(p, (0, -1, 0), front) for p in P])
     want = S * (d[1] + rho * -d[2] * F) / np.pi
     np.testing.assert_allclose(got, want, rtol=0.03)
+
+
+@pytest.mark.parametrize("angle", [5.0, 17.0])
+def test_a_rotated_box_sides_corners_on_a_sunlit_floor(angle):
+    """The box above turned about z (its sides across the floor's elements), DRAFT: at
+    every corner of its sunlit side that stands on the floor, E/pi is the closed form's
+    limit, the sun's grazing light plus half the lower hemisphere of lit floor in front
+    of the side. Three faults each took the floor's light from some of those corners:
+    a floor element under the side whose sun samples all fell under the box (dark, and
+    the roulette dropped its pairs), one reaching out by a sliver its exposure probes
+    missed (taken for enclosed), and one across the shadow edge at the box's corner
+    whose centre lay in the shadow (it radiated its centre's light, none)."""
+    d = np.array([0.2, 0.1, -1.0])
+    d /= np.linalg.norm(d)
+    S, rho = 3.0, 0.5
+    a = np.radians(angle)
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    floor = grid(7, (-2, -2, 0), (4, 0, 0), (0, 4, 0))
+    box = open_box((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0), n=4) @ R.T
+    T = np.concatenate([floor, box])
+    nf = len(floor)
+    sc = SolverScene.build(T, rho=np.r_[np.full(nf, rho), np.zeros(len(box))][:, None]
+                           * np.ones(3), object_id=np.r_[np.zeros(nf), np.ones(len(box))],
+                           lights=Lights.from_list([dict(kind="SUN", direction=d, energy=S)]))
+    sol = solve(sc, SolverSettings.preset("DRAFT"))
+    side = nf + np.arange(2 * 16)        # the face y = -0.5 before turning, front n
+    n, p0 = R @ np.array([0.0, -1.0, 0.0]), R @ np.array([0.0, -0.5, 0.0])
+    assert -d @ n > 0.0                  # sunlit; its shadow falls behind the box
+    # the floor in front of the side: the floor square clipped to the side's half-space
+    sq = np.array([(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)], float)
+    h = (sq - p0) @ n
+    front = []
+    for i in range(4):
+        j = (i + 1) % 4
+        if h[i] >= 0:
+            front.append(sq[i])
+        if (h[i] > 0) != (h[j] > 0):
+            front.append(sq[i] + h[i] / (h[i] - h[j]) * (sq[j] - sq[i]))
+    P = T[side].reshape(-1, 3)
+    got = sol.corner_values("IRRADIANCE", side)[..., 0].reshape(-1)
+    foot = P[:, 2] == 0.0
+    F = np.array([point_to_polygon(p + (0, 0, 1e-7), n, front) for p in P[foot]])
+    want = S * (-d @ n + rho * -d[2] * F) / np.pi
+    np.testing.assert_allclose(got[foot], want, rtol=0.03)
