@@ -70,10 +70,10 @@ def main() -> None:
         ratio = v.mean(0) / r.mean(0)
         print(f"{name:10s} {np.array2string(ratio, precision=3):32s} {np.sqrt((rel ** 2).mean()):.3f}")
     rms = float(np.sqrt((np.concatenate(rels) ** 2).mean()))
-    print(f"RMS relative error over all vertices: {rms:.3f} (target 0.05)")
+    print(f"RMS relative error over all vertices: {rms:.4f} (target 0.05)")
     rms_open = float(np.sqrt((np.concatenate(rels_open) ** 2).mean()))
     print(f"... without the {sum(int((desc.object(str(n)).vertices[:, 2] < 1e-9).sum()) for n in ref['objects'] if 'box' in str(n))} "
-          f"vertices on the boxes' contact lines with the floor: {rms_open:.3f}")
+          f"vertices on the boxes' contact lines with the floor: {rms_open:.4f}")
     print(f"Cycles reference: {int(ref['samples'])} samples in {float(ref['seconds']):.0f} s; "
           f"Cycles reaches 5 % at about {float(ref['samples_for_5pct']):.0f} samples, "
           f"{float(ref['seconds_for_5pct']):.0f} s")
