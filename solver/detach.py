@@ -460,7 +460,7 @@ def _cut_region(origin, nrm, area, edges_v, vpos, polys, labels, cdt, boxes=None
         p = polys2[f]
         e = np.roll(p, -1, 0) - p
         side = e[:, 0] * (cen[:, None, 1] - p[:, 1]) - e[:, 1] * (cen[:, None, 0] - p[:, 0])
-        key = (np.full(len(t3), float(labels[f])) if boxes is None else
+        key = (np.zeros(len(t3)) if boxes is None else
                box_distance(c3, boxes[0][labels[f]], boxes[1][labels[f]]))
         take = (side > 0).all(1) & (key < best)
         lab[take] = labels[f]

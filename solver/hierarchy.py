@@ -148,22 +148,32 @@ class Hierarchy:
         if len(rows) == 0:
             return
         K = PROBE_RAYS
-        pts = points_at(self.tri[rows], sample_bary(len(rows), K, rng)).reshape(-1, 3)
-        nrm = np.repeat(self.normal[rows], K, 0)
-        inside = occ.inside(pts, cosine_directions(nrm, rng), nrm).reshape(-1, K)
-        exposed = (K - inside.sum(1)).astype(float)
+        pts = points_at(self.tri[rows], sample_bary(len(rows), K, rng))
+        exposed = self.outside(rows, pts, occ, rng).sum(1).astype(float)
         # an element whose points all started inside may still reach out of the object
         # by a sliver along its edge (a floor element under a box's side)
         none = np.flatnonzero(exposed == 0)
         if len(none):
-            _, out = self.outside_corners(rows[none], occ, rng)
-            exposed[none[out.any(1)]] = SLIVER
+            has, _ = self.outside_corner(rows[none], occ, rng)
+            exposed[none[has]] = SLIVER
         self.set_exposure(rows, exposed, K)
 
-    def outside_corners(self, rows: np.ndarray, occ, rng: np.random.Generator
-                        ) -> tuple[np.ndarray, np.ndarray]:
-        """The corners of element rows moved :data:`CORNER_INSET` of the way to their
-        centroids, (k,3,3), and (k,3) which of them lie outside every closed object.
+    def outside(self, rows: np.ndarray, pts: np.ndarray, occ, rng: np.random.Generator
+                ) -> np.ndarray:
+        """(k,K) which of the points pts (k,K,3) on element rows (k,) lie outside every
+        closed object: a cosine-distributed ray from each, lifted off the element along
+        its normal, does not first hit a back face (:meth:`Occluders.inside`)."""
+        K = pts.shape[1]
+        nrm = np.repeat(self.normal[rows], K, 0)
+        return ~occ.inside(pts.reshape(-1, 3), cosine_directions(nrm, rng),
+                           nrm).reshape(-1, K)
+
+    def outside_corner(self, rows: np.ndarray, occ, rng: np.random.Generator
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """For element rows (k,): whether one of their corners, moved
+        :data:`CORNER_INSET` of the way to the centroid, lies outside every closed
+        object (k,) bool, and the first such corner (k,3) (rows without one: their
+        first corner, unused).
 
         Against convex closed objects this tells an element wholly inside (every corner
         inside) from one reaching out by a sliver that its stratified points missed: the
@@ -174,9 +184,8 @@ class Hierarchy:
         the floor's half of their light (E/pi 0.117 where Cycles finds 0.235)."""
         c = self.centre[rows][:, None]
         pts = c + (1.0 - CORNER_INSET) * (self.tri[rows] - c)
-        nrm = np.repeat(self.normal[rows], 3, 0)
-        inside = occ.inside(pts.reshape(-1, 3), cosine_directions(nrm, rng), nrm)
-        return pts, ~inside.reshape(-1, 3)
+        out = self.outside(rows, pts, occ, rng)
+        return out.any(1), pts[np.arange(len(rows)), out.argmax(1)]
 
     def set_exposure(self, rows: np.ndarray, exposed: np.ndarray, samples: int) -> None:
         """The exposure of element rows from ``exposed`` (per row) of ``samples`` points

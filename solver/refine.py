@@ -42,7 +42,7 @@ from .errors import Cancelled
 from .form_factors import (FULL, NONE, PARTIAL, facing, facing_grid,
                            point_to_clipped_triangle, point_to_triangle,
                            point_to_triangle_bound)
-from .geometry import cosine_directions, points_at, sample_bary, sample_bary_pairs
+from .geometry import points_at, sample_bary, sample_bary_pairs
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
 from .parallel import ordered_map
@@ -325,9 +325,8 @@ class Refiner:
         the oracle run from the source's points to the receiver, where the source is the
         smaller (sampling the smaller element and integrating the larger exactly is the
         better estimate; the other way the reverse one is the worse and would only split
-        what needs no splitting). A source small and near
-        for the receiver's size lies between its points, which all see it faintly or not
-        at all: a 1 m emitter 1.3 cm above a 1.2 m floor root had its quarters linked at
+        what needs no splitting). A source small and near for the receiver's size lies
+        between its points, which all see it faintly or not at all: a 1 m emitter 1.3 cm above a 1.2 m floor root had its quarters linked at
         the root with a spread of 0.004 where F_pq is 0.17, the floor under its edge was
         never split and received 13.8 W of the 10 W emitted (exactly 9.985 W). From the
         source's side the receiver is a large, near triangle, which the contour integral
@@ -509,11 +508,7 @@ class Refiner:
         out = np.ones(x.shape[:2], bool)
         part = np.flatnonzero(H.exposed_fraction(p) < 1.0)
         if len(part):
-            K = x.shape[1]
-            nrm = np.repeat(H.normal[p[part]], K, 0)
-            out[part] = ~self.occ.inside(x[part].reshape(-1, 3),
-                                         cosine_directions(nrm, self.rng),
-                                         nrm).reshape(-1, K)
+            out[part] = H.outside(p[part], x[part], self.occ, self.rng)
         return out
 
     def refine_lights(self, lights: Lights, p: np.ndarray, li: np.ndarray) -> np.ndarray:
@@ -552,13 +547,11 @@ class Refiner:
             ok = ((err <= self.eps) & ~blind) | floor
             lone = np.flatnonzero(ok & blind)
             if len(lone):
-                # at the minimum area: its light at a corner outside (Hierarchy.outside_corners)
-                cp, co = H.outside_corners(p[lone], self.occ, self.rng)
-                has = co.any(1)
-                y = cp[has, co[has].argmax(1)]
-                mean[lone[has]] = shadowed_irradiance(lights, li[lone[has]], y,
-                                                      H.normal[p[lone[has]]], self.occ,
-                                                      self.rng)
+                # at the minimum area: its light at a corner outside (Hierarchy.outside_corner)
+                has, y = H.outside_corner(p[lone], self.occ, self.rng)
+                lone = lone[has]
+                mean[lone] = shadowed_irradiance(lights, li[lone], y[has], H.normal[p[lone]],
+                                                 self.occ, self.rng)
             Hd_parts.append((p[ok], mean[ok]))
             sp = p[~ok]
             H.ensure_children(sp)

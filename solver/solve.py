@@ -19,8 +19,7 @@ import numpy as np
 
 from .errors import SolverError
 from .final_gather import FinalGather
-from .geometry import (barycentric, cosine_directions, normals_areas, point_keys, points_at,
-                       sample_bary)
+from .geometry import barycentric, normals_areas, point_keys, points_at, sample_bary
 from .gather import solve_system
 from .hierarchy import SLIVER, Hierarchy
 from .lights import area_emitters, power
@@ -327,21 +326,18 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     if part.any():
         pl = leaves[part]
         y = points_at(H.tri[pl], sample_bary(len(pl), M, rng))           # (p, M, 3)
-        nrm = np.repeat(H.normal[pl], M, 0)
-        out = ~gather.occ.inside(y.reshape(-1, 3), cosine_directions(nrm, rng),
-                                 nrm).reshape(-1, M)
+        out = H.outside(pl, y, gather.occ, rng)
         n_out = out.sum(1).astype(float)
         mean = (y * out[..., None]).sum(1) / np.maximum(n_out, 1)[:, None]
         d2 = np.where(out, ((y - mean[:, None]) ** 2).sum(-1), np.inf)
         x[part] = y[np.arange(len(pl)), d2.argmin(1)]
-        # none of its points outside: a sliver along an edge (Hierarchy.outside_corners)
+        # none of its points outside: a sliver along an edge (Hierarchy.outside_corner)
         # gathers at a corner outside, with a sliver's exposure; without one it is inside
         lone = np.flatnonzero(n_out == 0)
         if len(lone):
-            cp, co = H.outside_corners(pl[lone], gather.occ, rng)
-            has = co.any(1)
+            has, corner = H.outside_corner(pl[lone], gather.occ, rng)
             n_out[lone[has]] = SLIVER
-            x[np.flatnonzero(part)[lone[has]]] = cp[has, co[has].argmax(1)]
+            x[np.flatnonzero(part)[lone[has]]] = corner[has]
         H.set_exposure(pl, n_out, M)
         H.pull_exposure()
     # the leaves that gather: not wholly inside (their exposure e, n_out / M for the

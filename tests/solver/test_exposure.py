@@ -6,7 +6,7 @@ import numpy as np
 from solver import Lights
 from solver.final_gather import FinalGather
 from solver.gather import solve_system
-from solver.hierarchy import PROBE_RAYS, SLIVER, Hierarchy
+from solver.hierarchy import CORNER_INSET, PROBE_RAYS, SLIVER, Hierarchy
 from solver.refine import Links
 from solver.visibility import Occluders
 
@@ -45,8 +45,10 @@ def test_an_element_reaching_out_of_a_box_by_a_sliver_is_not_taken_for_enclosed(
     e = H.exposed_fraction()
     assert e[0] == SLIVER / PROBE_RAYS
     assert e[1] == 0.0
-    _, outside = H.outside_corners(np.arange(2), occ, np.random.default_rng(2))
-    np.testing.assert_array_equal(outside, [[False, False, True], [False, False, False]])
+    has, corner = H.outside_corner(np.arange(2), occ, np.random.default_rng(2))
+    np.testing.assert_array_equal(has, [True, False])      # the third corner, and none
+    np.testing.assert_allclose(corner[0], floor[0, 2] + CORNER_INSET * (floor[0].mean(0)
+                                                                        - floor[0, 2]))
 
 
 def test_a_partly_enclosed_emitter_emits_from_its_exposed_part_only():
