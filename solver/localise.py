@@ -116,7 +116,8 @@ from .parallel import CAN_FORK, as_worker, forked_map, in_worker
 from .final_gather import FinalGather
 from .form_factors import point_to_clipped_triangle
 from .hierarchy import Hierarchy
-from .solve import Reference, _bary3, _locate_csr, check_scene, scene_reference, solve
+from .solve import (Reference, _bary3, _locate_csr, check_scene, level_occluders,
+                    scene_reference, solve)
 from .surfaces import _locate_corners, _row_ids, connected_components, find_regions
 from .visibility import Occluders
 
@@ -475,7 +476,7 @@ def _sum_flux(*fs) -> dict:
 
 def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarray,
            name: str, corners: np.ndarray | None = None, head: int | None = None,
-           lit: np.ndarray | None = None) -> _Result:
+           lit: np.ndarray | None = None, occluders=None) -> _Result:
     """One hierarchical solve; ``own`` (n,) the rows whose corners and flux it reports,
     ``objects`` the rows whose escaping light it measures (for a shell proxy);
     ``corners`` the rows whose corners are gathered into ``H`` (default ``own``; a LOD
@@ -484,7 +485,8 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
     roots' mean irradiance);
     ``head``: the result covers the first rows only (``H`` and what ``evaluate`` takes):
     a sub-scene's own rows come first, its occluder copies and fixed emitters after;
-    ``lit``: what a coupling round's rows already receive (:func:`_lit`)."""
+    ``lit``: what a coupling round's rows already receive (:func:`_lit`);
+    ``occluders``: its level's shared occluders (:func:`solver.solve.level_occluders`)."""
     ctx.check()
     t0 = time.perf_counter()
     n = scene.n_triangles
@@ -495,7 +497,7 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
                        node=dict(name=name, kind="solve", surfaces=0, seconds=0.0),
                        fixed=_no_fixed)
     sol = solve(scene, ctx.settings, cancel=ctx.cancelled.is_set, reference=ctx.ref,
-                checks=False, lit=lit)
+                checks=False, lit=lit, occluders=occluders)
     H = np.zeros((n, 3, 3))
     read = own if corners is None else corners
     H[read] = np.pi * sol.corner_values("IRRADIANCE", np.flatnonzero(read))
@@ -810,13 +812,15 @@ def _map(ctx: _Context, fn, jobs: list, size=None) -> list:
 
 
 def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
-                 name: str, cast_on: np.ndarray | None = None, head: int | None = None
-                 ) -> _Result:
+                 name: str, cast_on: np.ndarray | None = None, head: int | None = None,
+                 occluders=None) -> _Result:
     """Localise ``scene`` once (stages 1-6) and solve its parts; ``env`` (n,) its
     environment, ``cast_on`` the environment rows footprints fall on (all by default; a
     nested level's supports only: shadows elsewhere are in its environment solve, where
-    its sub-clusters occlude); ``head`` as for :func:`_plain`. A level without clusters
-    is solved in one piece."""
+    its sub-clusters occlude); ``head`` as for :func:`_plain`; ``occluders``: a nested
+    level's, shared by all its sub-solves and those of the levels below it (the top
+    level's clusters, solved in worker processes, each build their own). A level without
+    clusters is solved in one piece."""
     t0 = time.perf_counter()
     n = scene.n_triangles
     recv = _receiver(scene)
@@ -825,7 +829,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     sp = (split(scene, env, ctx.settings, ctx.phi, cast_on)
           if objects.any() and recv_env.any() else None)
     if sp is None or sp.n_clusters == 0:
-        return _plain(scene, ctx, recv, objects, name, head=head)
+        return _plain(scene, ctx, recv, objects, name, head=head, occluders=occluders)
     t_split = time.perf_counter() - t0
     c, label = sp.n_clusters, sp.label
 
@@ -862,7 +866,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     env_corners = np.zeros(ne, bool)
     env_corners[:n_p] = (pc.label < 0) & whole
     res_env = _plain(env_scene, ctx, env_own, env_obj, name + "/environment", env_corners,
-                     head=n_p)
+                     head=n_p, occluders=occluders)
     ctx.poll(f"{name}: environment solved")
 
     # 2. every cluster, with the environment's light as fixed emitters
@@ -951,7 +955,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
         if si is None:   # the members' corners are read, the pieces' are not
             corners = sub_own.copy()
             corners[len(members[k]):] = False
-            return _plain(sub, ctx, sub_own, sub_obj, nm_, corners, head=own_rows(k), lit=lit)
+            return _plain(sub, ctx, sub_own, sub_obj, nm_, corners, head=own_rows(k), lit=lit,
+                          occluders=occluders)
         corners = sub_own.copy()
         corners[si.n_faces:] = False  # nor its pieces'
         if not si.interpolated:  # the stand-in's own corners are not needed
@@ -969,7 +974,9 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     def run(job):
         sub, sub_env, cast, sub_own, sub_obj, nm_, k = job
         if sub_env is not None:
-            return _solve_level(sub, sub_env, depth - 1, ctx, nm_, cast, head=own_rows(k))
+            # one BVH for the nested level's every sub-solve (in the worker that runs it)
+            return _solve_level(sub, sub_env, depth - 1, ctx, nm_, cast, head=own_rows(k),
+                                occluders=occluders or level_occluders(sub))
         return on_members(k, sub, sub_own, sub_obj, nm_)
 
     results = _map(ctx, run, jobs, [int(j[3].sum()) for j in jobs])
@@ -999,7 +1006,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             d_corners[:ne] = env_corners
             d_env = _plain(d_scene, ctx, d_own, np.zeros(d_scene.n_triangles, bool),
                            f"{name}/coupling {rnd + 1}: environment", d_corners, head=n_p,
-                           lit=_lit(env_total.H[:n_p], d_scene.n_triangles))
+                           lit=_lit(env_total.H[:n_p], d_scene.n_triangles),
+                           occluders=occluders)
             env_total = _add(env_total, d_env, ne)
             rounds.append(dict(proxy_W=pf.tolist(), environment=d_env.node))
             if rnd == COUPLING_ROUNDS - 1:

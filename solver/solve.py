@@ -361,9 +361,21 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
                         tick)
 
 
+def level_occluders(scene: SolverScene) -> Occluders:
+    """The embree occluders of every occluding, non-degenerate triangle of ``scene``: one
+    BVH that a localised level's sub-solves share (:func:`solve`'s ``occluders``). Each of
+    them carries the level's occluders as copies, so this is the same geometry, plus the
+    level's other clusters, which block light there too (a 16-office floor at depth 1:
+    129 sub-solves of ~36,000 occluding triangles each, 5.6 s of BVH builds in 85 s)."""
+    tri = scene.triangles[scene.occluder]
+    _, area = normals_areas(tri)
+    ext = float(np.ptp(tri.reshape(-1, 3), axis=0).max()) if len(tri) else 1.0
+    return Occluders(tri[area > DEGENERATE_REL_AREA * max(ext, 1e-300) ** 2])
+
+
 def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=None,
           cancel=None, reference: Reference | None = None, checks: bool = True,
-          lit: np.ndarray | None = None) -> Solution:
+          lit: np.ndarray | None = None, occluders: Occluders | None = None) -> Solution:
     """Solve ``scene``; see :mod:`solver` for the callbacks. Raises SolverError or Cancelled.
 
     ``reference`` overrides the scales of the thresholds (a localised sub-scene passes its
@@ -372,7 +384,10 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
     ``lit`` (n,): the irradiance (W/m^2, brightest channel) each input row already has
     from other solves that this one's light adds to (a localised coupling round's dim
     re-solve): the dim floor's boost counts it, so that a receiver is refined for its
-    accuracy relative to its whole light, not to the coupling's alone."""
+    accuracy relative to its whole light, not to the coupling's alone.
+    ``occluders``: shadow rays against these (:func:`level_occluders` of a scene whose
+    geometry holds every occluding triangle of ``scene``: a localised level's, shared by
+    its sub-solves) instead of an embree scene of ``scene``'s own occluding triangles."""
     settings = settings or SolverSettings()
     settings.validate()
     scene.validate()
@@ -424,8 +439,10 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
 
     H = Hierarchy(root_tri, root_rho, np.pi * root_Le, weight)
     occ_tri = scene.triangles[scene.occluder & ~degenerate]
-    occ = Occluders(occ_tri)
-    extent = 1.0 / occ.scale
+    occ = Occluders(occ_tri) if occluders is None else occluders
+    rays0 = occ.rays
+    # the scene's own extent, shared occluders or not
+    extent = 1.0 / (occ.scale if occluders is None else Occluders.unit_box(occ_tri)[1])
     a_recv = float(root_area[receiver].sum())
     if a_recv <= 0:
         raise SolverError("nothing to bake: the baked objects have no area")
@@ -511,7 +528,7 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
     report.counts.update(input_triangles=n_in, degenerate_triangles=int(degenerate.sum()),
                          roots=nr, regions=int(roots.n_regions), elements=int(H.n),
                          leaves=int((H.first_child < 0).sum()), links=len(ref.links),
-                         rays=int(occ.rays), iterations=int(total_iters),
+                         rays=int(occ.rays - rays0), iterations=int(total_iters),
                          residual=float(resid), max_level=int(H.level.max()))
     if ref.capped:
         report.notes.append("refinement capped by the memory budget")

@@ -32,16 +32,20 @@ class Occluders:
     """The triangles that block light (both sides), ready for segment queries."""
 
     def __init__(self, tri: np.ndarray):
-        pts = tri.reshape(-1, 3) if len(tri) else np.zeros((1, 3))
-        lo, hi = pts.min(0), pts.max(0)
-        self.centre = 0.5 * (lo + hi)
-        self.scale = 1.0 / max(float((hi - lo).max()), 1e-300)
+        self.centre, self.scale = self.unit_box(tri)
         self.count = len(tri)
         self.rays = 0
         self._verts = ((tri - self.centre) * self.scale).astype(np.float32) if len(tri) else None
         self._lock = threading.Lock()
         self._scene = None
         self._embree()
+
+    @staticmethod
+    def unit_box(tri: np.ndarray) -> tuple[np.ndarray, float]:
+        """The centre (3,) and scale of triangles (k,3,3): what maps them into a unit box."""
+        pts = tri.reshape(-1, 3) if len(tri) else np.zeros((1, 3))
+        lo, hi = pts.min(0), pts.max(0)
+        return 0.5 * (lo + hi), 1.0 / max(float((hi - lo).max()), 1e-300)
 
     def _embree(self):
         """The embree scene, built at the first call (None without triangles)."""

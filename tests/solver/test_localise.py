@@ -122,6 +122,32 @@ def test_recursive_localisation_splits_the_objects_on_a_desk():
         "DRAFT", recursion_depth=0)))
 
 
+def test_a_nested_levels_sub_solves_share_one_bvh(monkeypatch):
+    """Every solve inside a recursed cluster (its environment, its sub-clusters, their
+    coupling rounds) traces against one embree scene of the cluster's sub-scene, built
+    once; the top level's solves build their own (in their worker processes)."""
+    import solver.localise as loc_mod
+    seen = []
+    plain = loc_mod._plain
+
+    def spy(scene, ctx, *args, occluders=None, **kw):
+        seen.append((args[2] if len(args) > 2 else kw.get("name"), occluders))
+        return plain(scene, ctx, *args, occluders=occluders, **kw)
+
+    monkeypatch.setattr(loc_mod, "_plain", spy)
+    scene, _ = to_solver_scene(office_scene(1, seed=1))
+    sol = solve_localised(scene, SolverSettings.preset("DRAFT", recursion_depth=1, threads=1))
+    nested = [o for name, o in seen if name.count("/") >= 2 and name.startswith("scene/0/")]
+    top = [o for name, o in seen if not name.startswith("scene/0/")]
+    assert len(nested) >= 4 and nested[0] is not None
+    assert all(o is nested[0] for o in nested)
+    assert top and all(o is None for o in top)
+    # the shared scene holds the cluster's sub-scene's occluders: the desk group's own
+    # triangles and the floor pieces under it
+    assert nested[0].count >= int((scene.object_id > 0).sum())
+    assert np.isfinite(sol.corner_values()).all()
+
+
 def test_coupling_rounds_keep_a_closed_rooms_light():
     """A Cornell box (closed on five sides: the light goes back and forth between the
     walls and the boxes): the coupled localised solve keeps the reflected light within
