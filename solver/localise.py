@@ -974,9 +974,11 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     def run(job):
         sub, sub_env, cast, sub_own, sub_obj, nm_, k = job
         if sub_env is not None:
-            # one BVH for the nested level's every sub-solve (in the worker that runs it)
+            # one BVH for the nested level's every sub-solve, which run one after another
+            # in the worker that runs the level (so each counts its own rays)
+            shared = occluders if occluders is not None else level_occluders(sub)
             return _solve_level(sub, sub_env, depth - 1, ctx, nm_, cast, head=own_rows(k),
-                                occluders=occluders or level_occluders(sub))
+                                occluders=shared)
         return on_members(k, sub, sub_own, sub_obj, nm_)
 
     results = _map(ctx, run, jobs, [int(j[3].sum()) for j in jobs])
