@@ -32,6 +32,8 @@ from .geometry import barycentric, normals_areas
 COPLANAR_COS = 1.0 - 1e-6      # normals of merged neighbours differ by < 0.08 degrees
 DEGENERATE_REL_AREA = 1e-14   # relative to the scene extent squared
 _CHUNK = 1 << 21
+GRID_LOCATE_MIN = 16           # roots above which _locate_corners finds candidates by a grid,
+GRID_LOCATE_CELLS = 16         # ... unless its roots cover more than this many cells each
 
 
 @dataclass(frozen=True)
@@ -423,13 +425,54 @@ def _drop_straight_vertices(edges: np.ndarray, vpos: np.ndarray,
     return edges if region is None else (edges, reg)
 
 
+def _grid_candidates(r2: np.ndarray, p2: np.ndarray, live: np.ndarray):
+    """(point, root) candidate pairs (j,) each, point-major and in root order within a
+    point: the roots (of ``r2`` (m,3,2), in-plane corners; ``live`` (m,) bool) whose
+    bounding rectangle, a hair larger, holds each point of ``p2`` (k,2) -- through a
+    uniform grid of about m square cells, each root entered in the cells its rectangle
+    meets. None where that would not pay (roots that each meet many cells: slivers)."""
+    m = len(r2)
+    lo, hi = r2.min(1), r2.max(1)
+    g0 = np.minimum(lo.min(0), p2.min(0))
+    ext = np.maximum(hi.max(0), p2.max(0)) - g0
+    pad = 1e-9 * float(max(ext.max(), 1e-300))
+    cell = max(float(np.sqrt(max(ext[0], pad) * max(ext[1], pad) / m)), pad)
+    dims = np.minimum(np.ceil(ext / cell).astype(np.int64) + 1, m)
+    c_lo = np.clip(((lo - pad - g0) / cell).astype(np.int64), 0, dims - 1)
+    c_hi = np.clip(((hi + pad - g0) / cell).astype(np.int64), 0, dims - 1)
+    nx, ny = c_hi[:, 0] - c_lo[:, 0] + 1, c_hi[:, 1] - c_lo[:, 1] + 1
+    per = np.where(live, nx * ny, 0)
+    if per.sum() > GRID_LOCATE_CELLS * m:
+        return None
+    root_of = np.repeat(np.arange(m), per)                       # (root, cell) entries
+    j = np.arange(len(root_of)) - np.repeat(np.cumsum(per) - per, per)
+    key = (c_lo[root_of, 0] + j % nx[root_of]) * dims[1] + c_lo[root_of, 1] + j // nx[root_of]
+    order = np.lexsort((root_of, key))                           # by cell, then root
+    key, root_of = key[order], root_of[order]
+    cells = np.arange(dims[0] * dims[1])
+    start = np.searchsorted(key, cells)
+    count = np.searchsorted(key, cells, side="right") - start
+    pc = np.clip(((p2 - g0) / cell).astype(np.int64), 0, dims - 1)
+    pk = pc[:, 0] * dims[1] + pc[:, 1]
+    if count[pk].sum() > GRID_LOCATE_CELLS * (len(p2) + m):
+        return None
+    pt_of = np.repeat(np.arange(len(p2)), count[pk])
+    k = np.arange(len(pt_of)) - np.repeat(np.cumsum(count[pk]) - count[pk], count[pk])
+    return pt_of, root_of[start[pk][pt_of] + k]
+
+
 def _locate_corners(roots: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For each corner of the (k, 3, 3) input triangles: the root of (m, 3, 3) roots that
-    holds it and its barycentric coordinates there (3-D, both on one plane)."""
+    holds it and its barycentric coordinates there (3-D, both on one plane).
+
+    The root with the best score (the smallest signed-area coordinate; the lowest root on a
+    tie) over all roots. Above GRID_LOCATE_MIN roots each point is first scored against
+    the roots whose bounding rectangle holds it (:func:`_grid_candidates`): a root within
+    1e-10 of holding the point is among them, so where the best candidate is that close,
+    it is the best of all roots; the other points are scored against every root. Time
+    about linear in k + m instead of k x m (a cut floor: thousands of pieces)."""
     pts = tris.reshape(-1, 3)
-    best = np.zeros(len(pts), np.int64)
-    bary = np.zeros((len(pts), 3))
-    step = max(1, (_CHUNK >> 3) // max(len(roots), 1))   # (point, root) pairs x 9 floats
+    m = len(roots)
     # barycentric coordinates as signed areas about the roots' common plane normal: the
     # plane of a sliver root is numerically arbitrary, and projecting a far point onto it
     # (as a per-triangle 3-D projection does) can land inside the sliver
@@ -440,13 +483,36 @@ def _locate_corners(roots: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np
     edge2 = ((roots - np.roll(roots, 1, axis=1)) ** 2).sum(-1).max(1)
     dead = np.abs(full) <= 1e-12 * edge2          # degenerate roots never hold a point
     inv = np.where(dead, 0.0, 1.0 / np.where(dead, 1.0, full))
-    for s in range(0, len(pts), step):
-        d = roots[None, :, :, :] - pts[s:s + step, None, None, :]       # (k, m, 3, 3)
+    best = np.zeros(len(pts), np.int64)
+    bary = np.zeros((len(pts), 3))
+    found = np.zeros(len(pts), bool)
+    pairs = None
+    if m > GRID_LOCATE_MIN:
+        u, v = _plane_basis(n)
+        pairs = _grid_candidates(np.stack([roots @ u, roots @ v], -1),
+                                 np.stack([pts @ u, pts @ v], -1), ~dead)
+    if pairs is not None:
+        pt_of, cand = pairs
+        d = roots[cand] - pts[pt_of][:, None, :]                          # (j, 3, 3)
+        lam = np.stack([np.cross(d[:, (i + 1) % 3], d[:, (i + 2) % 3]) @ n
+                        for i in range(3)], -1) * inv[cand, None]
+        score = lam.min(1)
+        # per point its first best pair: pairs are point-major, roots ascending
+        o = np.lexsort((cand, -score, pt_of))
+        w = o[np.r_[True, pt_of[o][1:] != pt_of[o][:-1]]]
+        w = w[score[w] >= -1e-10]
+        best[pt_of[w]], bary[pt_of[w]], found[pt_of[w]] = cand[w], lam[w], True
+    rest = np.flatnonzero(~found)
+    step = max(1, (_CHUNK >> 3) // max(m, 1))   # (point, root) pairs x 9 floats
+    for s in range(0, len(rest), step):
+        idx = rest[s:s + step]
+        d = roots[None, :, :, :] - pts[idx, None, None, :]       # (k, m, 3, 3)
         lam = np.stack([np.cross(d[:, :, (i + 1) % 3], d[:, :, (i + 2) % 3]) @ n
                         for i in range(3)], -1) * inv[None, :, None]
         score = np.where(dead[None, :], -np.inf, lam.min(-1))
-        k = score.argmax(1)
-        best[s:s + step] = k
-        bary[s:s + step] = np.clip(lam[np.arange(len(k)), k], 0, 1)
+        kk = score.argmax(1)
+        best[idx] = kk
+        bary[idx] = lam[np.arange(len(kk)), kk]
+    bary = np.clip(bary, 0, 1)
     bary /= bary.sum(1, keepdims=True)
     return best.reshape(-1, 3), bary.reshape(-1, 3, 3)

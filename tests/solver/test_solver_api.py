@@ -69,6 +69,47 @@ def _shadow_scene(s: float):
                              object_id=np.r_[np.zeros(len(floor)), np.ones(len(blocker))])
 
 
+@pytest.mark.parametrize("n_points", [40, 2000])
+def test_locating_corners_by_the_grid_is_locating_them_against_every_root(monkeypatch,
+                                                                           n_points):
+    """The grid's candidates give the same root and barycentric coordinates, bit for bit,
+    as scoring every point against every root: points at roots' corners, on their edges,
+    inside them and off the whole region (the nearest root, clamped), on a tilted plane
+    far from the origin; and a region of thousands of roots is located (the search over
+    every root was k x m: 8,000 roots took 40 s)."""
+    import solver.surfaces as su
+    from mathutils import Vector
+    from mathutils.geometry import delaunay_2d_cdt
+    rng = np.random.default_rng(n_points)
+    out = delaunay_2d_cdt([Vector(p) for p in rng.random((n_points, 2)) * [30.0, 2.0]],
+                          [], [], 0, 1e-12)
+    faces = np.array([f for f in out[2] if len(f) == 3])
+    flat = np.array([[v.x, v.y] for v in out[0]])
+    axis = np.array([0.3, -0.2, 0.93]) / np.linalg.norm([0.3, -0.2, 0.93])
+    u = np.cross(axis, [1.0, 0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    roots = (flat[:, :1] * u + flat[:, 1:] * v + [120.0, -40.0, 7.0])[faces]
+    pick = rng.integers(len(roots), size=600)
+    pts = np.concatenate([
+        roots[pick, 0],                                              # corners
+        0.5 * (roots[pick, 0] + roots[pick, 1]),                     # edges
+        np.einsum("kc,kcx->kx", rng.dirichlet([1, 1, 1], 600), roots[pick]),  # inside
+        roots[pick[:6], 0] + 50.0 * rng.normal(size=(6, 3)),         # off the region
+    ])
+    tris = pts[: len(pts) // 3 * 3].reshape(-1, 3, 3)
+    grid_root, grid_bary = su._locate_corners(roots, tris)
+    monkeypatch.setattr(su, "GRID_LOCATE_MIN", 10 ** 9)              # every root scored
+    all_root, all_bary = su._locate_corners(roots, tris)
+    assert len(roots) > su.GRID_LOCATE_CELLS
+    np.testing.assert_array_equal(grid_root, all_root)
+    np.testing.assert_array_equal(grid_bary, all_bary)
+    # and the located points are the input's
+    back = np.einsum("kcr,kcrx->kcx", grid_bary, roots[grid_root])
+    inside = slice(0, 1800 // 3)
+    np.testing.assert_allclose(back[inside], tris[inside], atol=1e-9)
+
+
 def test_a_shadow_is_the_same_at_a_millimetre_and_ten_kilometres():
     ref = solve(_shadow_scene(1.0), SolverSettings.preset("DRAFT")).corner_values()
     centre = ref[..., 0].reshape(-1)[np.argmin((_shadow_scene(1.0).triangles.reshape(-1, 3)[:, :2] ** 2).sum(1))]
