@@ -83,7 +83,10 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
    else (the table, a chair beside it, the footprint pieces) is that level's environment.
    Their footprints are cut from the supports' top faces only (their shadows elsewhere are
    in the nested environment solve, where they occlude; cutting every face of a table's
-   legs made thousands of slivers and doubled the table's light).
+   legs made thousands of slivers and doubled the table's light). A nested level's
+   solves, one after another in the worker that runs it, share one embree scene of the
+   level's scene (:func:`solver.solve.level_occluders`): each of them carries the same
+   occluders as copies (an office's: ~36,000 triangles, nearly every other office).
 
 Layout: every stage works on a :class:`~solver.scene.SolverScene` (triangles and their
 attributes as arrays, see :mod:`solver.scene`) and index arrays into it; a sub-scene is a
