@@ -149,14 +149,26 @@ class Hierarchy:
             return
         K = PROBE_RAYS
         pts = points_at(self.tri[rows], sample_bary(len(rows), K, rng))
-        exposed = self.outside(rows, pts, occ, rng).sum(1).astype(float)
-        # an element whose points all started inside may still reach out of the object
-        # by a sliver along its edge (a floor element under a box's side)
+        self.set_exposure(rows, self.count_outside(rows, pts, occ, rng)[1], K)
+
+    def count_outside(self, rows: np.ndarray, pts: np.ndarray, occ,
+                      rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+        """The points pts (k,K,3) on element rows (k,) outside every closed object
+        (:meth:`outside`, (k,K) bool) and how many count as exposed (k,): an element
+        whose points all start inside may still reach out of the object by a sliver
+        along its edge (a floor element under a box's side), and with a corner outside
+        (:meth:`outside_corner`) counts :data:`SLIVER` points. Also which rows are such
+        slivers (k,) and their corner outside (k,3; NaN on the other rows)."""
+        out = self.outside(rows, pts, occ, rng)
+        exposed = out.sum(1).astype(float)
+        sliver = np.zeros(len(rows), bool)
+        corner = np.full((len(rows), 3), np.nan)
         none = np.flatnonzero(exposed == 0)
         if len(none):
-            has, _ = self.outside_corner(rows[none], occ, rng)
+            has, c = self.outside_corner(rows[none], occ, rng)
             exposed[none[has]] = SLIVER
-        self.set_exposure(rows, exposed, K)
+            sliver[none[has]], corner[none[has]] = True, c[has]
+        return out, exposed, sliver, corner
 
     def outside(self, rows: np.ndarray, pts: np.ndarray, occ, rng: np.random.Generator
                 ) -> np.ndarray:

@@ -21,12 +21,12 @@ from .errors import SolverError
 from .final_gather import FinalGather
 from .geometry import barycentric, normals_areas, point_keys, points_at, sample_bary
 from .gather import solve_system
-from .hierarchy import SLIVER, Hierarchy
+from .hierarchy import Hierarchy
 from .lights import area_emitters, power
 from .refine import Cancellation, Links, Refiner
 from .scene import AREA, SolverScene
 from .settings import SolverSettings
-from .surfaces import DEGENERATE_REL_AREA, _row_ids, prepare
+from .surfaces import _row_ids, is_degenerate, prepare
 from .visibility import Occluders
 
 PLANE_TOL = 1e-9  # of the scene's extent
@@ -326,18 +326,13 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     if part.any():
         pl = leaves[part]
         y = points_at(H.tri[pl], sample_bary(len(pl), M, rng))           # (p, M, 3)
-        out = H.outside(pl, y, gather.occ, rng)
-        n_out = out.sum(1).astype(float)
+        out, n_out, sliver, corner = H.count_outside(pl, y, gather.occ, rng)
         mean = (y * out[..., None]).sum(1) / np.maximum(n_out, 1)[:, None]
         d2 = np.where(out, ((y - mean[:, None]) ** 2).sum(-1), np.inf)
         x[part] = y[np.arange(len(pl)), d2.argmin(1)]
-        # none of its points outside: a sliver along an edge (Hierarchy.outside_corner)
-        # gathers at a corner outside, with a sliver's exposure; without one it is inside
-        lone = np.flatnonzero(n_out == 0)
-        if len(lone):
-            has, corner = H.outside_corner(pl[lone], gather.occ, rng)
-            n_out[lone[has]] = SLIVER
-            x[np.flatnonzero(part)[lone[has]]] = corner[has]
+        # none of its points outside: a sliver along an edge gathers at its corner
+        # outside, with a sliver's exposure; without one it is inside
+        x[np.flatnonzero(part)[sliver]] = corner[sliver]
         H.set_exposure(pl, n_out, M)
         H.pull_exposure()
     # the leaves that gather: not wholly inside (their exposure e, n_out / M for the
@@ -368,9 +363,7 @@ def level_occluders(scene: SolverScene) -> Occluders:
     level's other clusters, which block light there too (a 16-office floor at depth 1:
     129 sub-solves of ~36,000 occluding triangles each, 5.6 s of BVH builds in 85 s)."""
     tri = scene.triangles[scene.occluder]
-    _, area = normals_areas(tri)
-    ext = float(np.ptp(tri.reshape(-1, 3), axis=0).max()) if len(tri) else 1.0
-    return Occluders(tri[area > DEGENERATE_REL_AREA * max(ext, 1e-300) ** 2])
+    return Occluders(tri[~is_degenerate(normals_areas(tri)[1], tri)])
 
 
 def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=None,
@@ -419,8 +412,7 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
     degenerate[rows] = roots.degenerate
     if len(rows) < n_in:  # the rule of solver.surfaces, relative to the whole scene
         _, occ_area = normals_areas(scene.triangles[~active])
-        ext = float(np.ptp(scene.triangles.reshape(-1, 3), axis=0).max())
-        degenerate[~active] = occ_area <= DEGENERATE_REL_AREA * max(ext, 1e-300) ** 2
+        degenerate[~active] = is_degenerate(occ_area, scene.triangles)
     # virtual emitters: area lights and back faces of two-sided emitters
     a_tri, a_Le, _ = area_emitters(L)
     back = np.flatnonzero((scene.emission[src].max(1) > 0) & scene.emission_two_sided[src])

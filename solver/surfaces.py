@@ -36,6 +36,13 @@ GRID_LOCATE_MIN = 16           # roots above which _locate_corners finds candida
 GRID_LOCATE_CELLS = 16         # ... unless its roots cover more than this many cells each
 
 
+def is_degenerate(area: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(k,) bool: areas (k,) too small for their scene, the extent of ``triangles``
+    (m,3,3) (DEGENERATE_REL_AREA of its square): the one rule for zero-area triangles."""
+    ext = float(np.ptp(triangles.reshape(-1, 3), axis=0).max()) if len(triangles) else 1.0
+    return area <= DEGENERATE_REL_AREA * max(ext, 1e-300) ** 2
+
+
 @dataclass(frozen=True)
 class Roots:
     tri: np.ndarray
@@ -120,9 +127,8 @@ def find_regions(triangles: np.ndarray, group: np.ndarray) -> Regions:
     """
     n = len(triangles)
     normal, area = normals_areas(triangles)
-    ext = np.ptp(triangles.reshape(-1, 3), axis=0).max() if n else 1.0
-    degenerate = area <= DEGENERATE_REL_AREA * max(ext, 1e-300) ** 2
-    good = np.flatnonzero(~degenerate)
+    dead = is_degenerate(area, triangles)
+    good = np.flatnonzero(~dead)
 
     # vertices identified exactly within a group, edges keyed by sorted vertex pairs
     pos = triangles[good].reshape(-1, 3)
@@ -156,7 +162,7 @@ def find_regions(triangles: np.ndarray, group: np.ndarray) -> Regions:
     slots = order[e_by_region]
     edge_start = np.r_[0, np.cumsum(np.bincount(edge_region[e_by_region], minlength=n_reg))]
     member_start = np.r_[0, np.cumsum(np.bincount(region_of_good, minlength=n_reg))]
-    return Regions(normal=normal, area=area, degenerate=degenerate, good=good,
+    return Regions(normal=normal, area=area, degenerate=dead, good=good,
                    region=region_of_good, vpos=vpos,
                    edges=np.stack([e0[slots], e1[slots]], 1).reshape(-1, 2),
                    edge_start=edge_start.astype(np.int64),
@@ -483,6 +489,11 @@ def _locate_corners(roots: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np
     edge2 = ((roots - np.roll(roots, 1, axis=1)) ** 2).sum(-1).max(1)
     dead = np.abs(full) <= 1e-12 * edge2          # degenerate roots never hold a point
     inv = np.where(dead, 0.0, 1.0 / np.where(dead, 1.0, full))
+
+    def signed(d):   # (..., 3) signed areas about n of the corners' differences d (..., 3, 3)
+        return np.stack([np.cross(d[..., (i + 1) % 3, :], d[..., (i + 2) % 3, :]) @ n
+                         for i in range(3)], -1)
+
     best = np.zeros(len(pts), np.int64)
     bary = np.zeros((len(pts), 3))
     found = np.zeros(len(pts), bool)
@@ -493,9 +504,7 @@ def _locate_corners(roots: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np
                                  np.stack([pts @ u, pts @ v], -1), ~dead)
     if pairs is not None:
         pt_of, cand = pairs
-        d = roots[cand] - pts[pt_of][:, None, :]                          # (j, 3, 3)
-        lam = np.stack([np.cross(d[:, (i + 1) % 3], d[:, (i + 2) % 3]) @ n
-                        for i in range(3)], -1) * inv[cand, None]
+        lam = signed(roots[cand] - pts[pt_of][:, None, :]) * inv[cand, None]  # (j, 3)
         score = lam.min(1)
         # per point its first best pair: pairs are point-major, roots ascending
         o = np.lexsort((cand, -score, pt_of))
@@ -506,9 +515,7 @@ def _locate_corners(roots: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np
     step = max(1, (_CHUNK >> 3) // max(m, 1))   # (point, root) pairs x 9 floats
     for s in range(0, len(rest), step):
         idx = rest[s:s + step]
-        d = roots[None, :, :, :] - pts[idx, None, None, :]       # (k, m, 3, 3)
-        lam = np.stack([np.cross(d[:, :, (i + 1) % 3], d[:, :, (i + 2) % 3]) @ n
-                        for i in range(3)], -1) * inv[None, :, None]
+        lam = signed(roots[None] - pts[idx, None, None, :]) * inv[None, :, None]  # (k, m, 3)
         score = np.where(dead[None, :], -np.inf, lam.min(-1))
         kk = score.argmax(1)
         best[idx] = kk
