@@ -598,6 +598,15 @@ def _box_triangles(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.array([[c[q[0]], c[q[i]], c[q[i + 1]]] for q in quads for i in (1, 2)])
 
 
+_UNIT_BOX = _box_triangles(np.zeros(3), np.ones(3))
+_UNIT_BOX_NORMAL = normals_areas(_UNIT_BOX)[0]          # (12,3): +-x, +-y, +-z, two each
+_FACE_AXIS = np.repeat([0, 1, 2], 4)                    # (12,): the axis a face is normal to
+_FACE_SIGN = np.tile([1, 1, -1, -1], 3)                 # (12,): ... and which way it faces
+_FACE_SPAN = np.repeat([[1, 2], [0, 2], [0, 1]], 4, 0)  # (12,2): the axes it spans
+_FACES = np.arange(12)
+_UNIT_PLANE = _UNIT_BOX[_FACES, 0, _FACE_AXIS]          # (12,): where its plane cuts its axis
+
+
 def _proxy(lo, hi, escape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Shell proxy of a cluster: its grown box's 12 triangles and their emitted radiance."""
     g = PROXY_GROWTH * np.linalg.norm(hi - lo)
@@ -648,17 +657,25 @@ def incident_bound(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max:
         r, d = _radius_and_distance(tri, c, box_min, box_max)
     n, A = normals_areas(tri)
     lo, hi = box_min - r[:, None], box_max + r[:, None]
-    unit = _box_triangles(np.zeros(3), np.ones(3))
-    faces = (lo[:, None, None] + unit[None] * (hi - lo)[:, None, None]).reshape(-1, 3, 3)
-    fn, _ = normals_areas(faces)
-    f = point_to_clipped_triangle(np.repeat(c, 12, 0)[:, None], np.repeat(n, 12, 0),
-                                  faces, fn)[:, 0].reshape(-1, 12).sum(1)
-    near = np.where(((c >= lo) & (c <= hi)).all(1), 1.0, np.minimum(f, 1.0))
+    e = hi - lo
+    inside = ((c >= lo) & (c <= hi)).all(1)
+    # near: only the grown box's faces whose plane c is in front of bring it light (the
+    # others' form factor is 0, as point_to_clipped_triangle finds it), and none where c
+    # is inside (1 there); each face's plane lies at lo + U e along its axis, as its corners
+    plane = lo[:, _FACE_AXIS] + _UNIT_PLANE * e[:, _FACE_AXIS]                  # (m,12)
+    front = np.where(_FACE_SIGN > 0, c[:, _FACE_AXIS] > plane, c[:, _FACE_AXIS] < plane)
+    front &= (e[:, _FACE_SPAN[:, 0]] * e[:, _FACE_SPAN[:, 1]] > 0) & ~inside[:, None]
+    i, j = np.nonzero(front)
+    faces = lo[i, None] + _UNIT_BOX[j] * e[i, None]
+    f = np.zeros((len(tri), 12))
+    f[i, j] = point_to_clipped_triangle(c[i][:, None], n[i], faces, _UNIT_BOX_NORMAL[j])[:, 0]
+    near = np.where(inside, 1.0, np.minimum(f.sum(1), 1.0))
     # far: a face (two of the box's triangles) counts where a corner is in front of it
     box = _box_triangles(box_min, box_max)
-    bn, ba = normals_areas(box)
-    ahead = np.einsum("mcx,fx->mfc", tri, bn) > np.einsum("fx,fx->f", box[:, 0], bn)[:, None]
-    seen = ahead.any(2) @ ba
+    _, ba = normals_areas(box)
+    coord, at = tri[:, :, _FACE_AXIS], box[_FACES, 0, _FACE_AXIS]                # (m,3,12), (12,)
+    ahead = np.where(_FACE_SIGN > 0, coord > at, coord < at)
+    seen = ahead.any(1) @ ba
     d = d - r                     # the triangle's nearest possible point
     # the emitter's cosine towards any box point y from any of its points x: n.(y - x) is
     # at most the box corners' greatest height over its plane
