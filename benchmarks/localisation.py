@@ -11,6 +11,7 @@ log(surfaces) per method (the target: LOCALISED <= 1.1 from 550 to 26,833 surfac
     python benchmarks/localisation.py --chairs 1 2 --offices       # a quick look
     python benchmarks/localisation.py --preset MEDIUM --chairs 1 --offices --noise
     python benchmarks/localisation.py --chairs --offices 1 4 8 --indirect
+    python benchmarks/localisation.py --chairs --offices 16 --repeat 2   # best of 2 runs
 
 ``--indirect`` splits the incident light into direct and inter-reflected: each method
 solves the scene once more with every reflectance times :data:`PROBE_RHO`, whose incident
@@ -80,6 +81,10 @@ def main() -> None:
     ap.add_argument("--noise", action="store_true",
                     help="also solve HIERARCHICAL with another seed: its RMS against the "
                          "first is the noise floor of the RMS column")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="solve each scene this many times with every method, one method "
+                         "after another, and report each method's fastest run (the "
+                         "others' seconds in a last column): on a noisy machine")
     args = ap.parse_args()
     scenes = [(f"chairs x{n}", chairs_scene(n, seed=n)) for n in args.chairs]
     scenes += [(f"office x{n}", office_scene(n, seed=n)) for n in args.offices]
@@ -103,21 +108,37 @@ def main() -> None:
         n = scene.n_triangles
         ref = None
         dim = replace(scene, rho=scene.rho * PROBE_RHO) if args.indirect else None
+        # every method once per round, --repeat rounds (interleaved, so that a slow spell
+        # of the machine falls on all of them), each method's fastest run reported
+        best: dict[str, tuple] = {}
+        runs: dict[str, list] = {}
+        cancelled = set()
+        for _ in range(args.repeat):
+            for method, extra in methods:
+                if method.startswith("HIER") and (n > args.max_hierarchical or too_slow):
+                    continue
+                st = SolverSettings.preset(args.preset, **extra)
+                try:
+                    got = run(scene, st, "LOCALISED" if method.startswith("LOC")
+                              else "HIERARCHICAL", args.hierarchical_limit)
+                except Cancelled:
+                    print(f"{name:12s} {n:8d} {method:13s}  cancelled after "
+                          f"{args.hierarchical_limit:g} s", flush=True)
+                    too_slow = True
+                    cancelled.add(method)
+                    continue
+                runs.setdefault(method, []).append(got[2])
+                if method not in best or got[2] < best[method][2]:
+                    best[method] = got
         for method, extra in methods:
-            if method.startswith("HIER") and (n > args.max_hierarchical or too_slow):
-                why = (f"> {args.max_hierarchical} surfaces" if n > args.max_hierarchical
-                       else f"a smaller scene took over {args.hierarchical_limit:g} s")
-                print(f"{name:12s} {n:8d} {method:13s}  skipped ({why})")
+            if method not in best:
+                if method not in cancelled and method.startswith("HIER") and (n > args.max_hierarchical or too_slow):
+                    why = (f"> {args.max_hierarchical} surfaces" if n > args.max_hierarchical
+                           else f"a smaller scene took over {args.hierarchical_limit:g} s")
+                    print(f"{name:12s} {n:8d} {method:13s}  skipped ({why})")
                 continue
             st = SolverSettings.preset(args.preset, **extra)
-            try:
-                sol, values, sec = run(scene, st, "LOCALISED" if method.startswith("LOC")
-                                       else "HIERARCHICAL", args.hierarchical_limit)
-            except Cancelled:
-                print(f"{name:12s} {n:8d} {method:13s}  cancelled after "
-                      f"{args.hierarchical_limit:g} s", flush=True)
-                too_slow = True
-                continue
+            sol, values, sec = best[method]
             rep = sol.report
             ph = rep["phases"]
             c = rep["counts"]
@@ -153,7 +174,9 @@ def main() -> None:
                   + " ".join(f"{ph.get(p, 0.0):8.2f}" for p in PHASES)
                   + f" {c.get('elements', 0):9d} {c.get('links', 0):9d} {c.get('rays', 0):10d}"
                   + f" {c.get('clusters', 0):8d} {d_flux:+7.3f} {rms:6.3f}"
-                  + (f" {indirect:9.2f} {d_ind:+7.3f}" if dim is not None else ""), flush=True)
+                  + (f" {indirect:9.2f} {d_ind:+7.3f}" if dim is not None else "")
+                  + ("  runs " + " ".join(f"{t:.2f}" for t in runs[method])
+                     if args.repeat > 1 else ""), flush=True)
     for method, pts in times.items():
         if len(pts) >= 2:
             x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
