@@ -12,7 +12,8 @@ and the heavy-object case the thesis names as its weakness.
    seed 0 is the solver's own seed-to-seed difference, the floor of the RMS column (a
    changed sub-scene is another random realisation of its refinement and final gather).
    Target (issue 7): >= 1.5x faster at 26,833 surfaces with RMS <= 3 % and flux within
-   1 %.
+   1 %. The "loc" row's speed-up column is the ceiling LOD has on the scene
+   (:func:`lod_work`): the speed-up if every solve LOD may shrink took no time at all.
 2. Heavy objects (:func:`scenes.heavy.heavy_scene`, three displaced tori on a floor) at the
    given triangle counts, LOD on (and off with ``--heavy-off`` up to a size): seconds, peak
    memory of the case (each case in its own subprocess) -- the larger of its process's
@@ -120,6 +121,29 @@ def compare(values, ref_values, touch):
     return float(np.sqrt(np.mean(((a - b)[keep] / b[keep]) ** 2)))
 
 
+def lod_work(node) -> tuple[float, float]:
+    """(seconds of the solves that LOD may shrink, seconds of every solve) in a localised
+    report's cluster hierarchy (``report["hierarchy"]``): the clusters solved in one piece,
+    which get a stand-in, and their coupling re-solves; not the environments, nor a
+    recursed cluster's re-solve in its parent's coupling rounds (solved at full detail).
+    ``all / (all - shrinkable)`` bounds what LOD can give: the speed-up if those solves
+    took no time at all (the rest, serial parts included, is unchanged)."""
+    if node.get("kind") != "localised":
+        s = float(node.get("seconds", 0.0))
+        return s, s
+    shrink, total = 0.0, float(node["environment"]["seconds"])
+    for c in node["clusters"]:
+        a, b = lod_work(c)
+        shrink, total = shrink + a, total + b
+    for r in node["coupling"]:
+        total += r["environment"]["seconds"]
+        for c in r.get("clusters", []):
+            total += c["seconds"]
+            if node["clusters"][c["cluster"]].get("kind") != "localised":
+                shrink += c["seconds"]
+    return shrink, total
+
+
 def offices(args):
     print(f"Table 6.1 (offices), preset {args.preset}, recursion depth {args.depth}; "
           "seconds include the final gather at every corner")
@@ -141,7 +165,9 @@ def offices(args):
             refl = float(sol.flux()["reflected"].max())
             if ref is None:
                 ref = (sec, refl, values)
-                extra = f"{'':>8s} {'':>13s}"
+                shrink, total = lod_work(sol.report["hierarchy"])
+                ceiling = total / max(total - shrink, 1e-300)
+                extra = f"{'<=' + format(ceiling, '.2f'):>8s} {'':>13s}"
                 d_flux = rms = float("nan")
             else:
                 extra = (f"{ref[0] / sec:8.2f} " + (

@@ -1072,7 +1072,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             for k, r in new:
                 results[k] = _add(results[k], r)
             rounds[-1]["clusters_W"] = float(sum(r.flux["incident"].max() for _, r in new))
-            rounds[-1]["clusters"] = [r.node for _, r in new]
+            rounds[-1]["clusters"] = [dict(r.node, cluster=k) for k, r in new]  # of which
             if not new:
                 break
 
