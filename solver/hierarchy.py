@@ -47,8 +47,12 @@ class Hierarchy:
                "rays_inside", "probed")
 
     def __init__(self, root_tri: np.ndarray, rho: np.ndarray, Be: np.ndarray,
-                 weight: np.ndarray):
+                 weight: np.ndarray, exposed: np.ndarray | None = None):
+        """``exposed`` (r,) bool: roots wholly exposed by definition, whose elements are
+        never probed (light that is not the scene's geometry: area lights, a localised
+        sub-scene's fixed emitters)."""
         r = len(root_tri)
+        self.root_exposed = np.zeros(r, bool) if exposed is None else np.asarray(exposed, bool)
         normal, area = normals_areas(root_tri)
         self.n = r
         self.root_rho, self.root_Be, self.root_weight = rho, Be, weight
@@ -144,7 +148,7 @@ class Hierarchy:
         first hits a back face is inside a closed object. (The shadow rays of the links
         cannot tell: a ray from a box's side towards the floor under the box never leaves
         the box, and the floor seen from there looked fully exposed.)"""
-        rows = np.unique(rows[~self.probed[rows]])
+        rows = np.unique(rows[~self.probed[rows] & ~self.root_exposed[self.root[rows]]])
         if len(rows) == 0:
             return
         K = PROBE_RAYS

@@ -429,7 +429,16 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
     weight = np.where(root_baked, 1.0, root_rho.max(1))
     clock.lap("prepare")
 
-    H = Hierarchy(root_tri, root_rho, np.pi * root_Le, weight)
+    # light that is not geometry needs no exposure probes: the area lights, and emitters
+    # that neither reflect nor block light (a localised sub-scene's fixed emitters: their
+    # radiance is already their surface's exposed part's, and the objects that could
+    # enclose them block their rays as occluders). A probe would not change what they
+    # send (a non-reflecting leaf radiates Be from its exposed part whatever that is), but
+    # took 16 rays per element: most of a nested cluster's elements are fixed emitters
+    stand_in = ((scene.emission[src].max(1) > 0) & (scene.rho[src].max(1) <= 0)
+                & ~scene.occluder[src] & ~scene.baked[src])
+    exposed = np.concatenate([stand_in, np.ones(len(a_tri), bool), np.zeros(len(back), bool)])
+    H = Hierarchy(root_tri, root_rho, np.pi * root_Le, weight, exposed)
     occ_tri = scene.triangles[scene.occluder & ~degenerate]
     occ = Occluders(occ_tri) if occluders is None else occluders
     rays0 = occ.rays

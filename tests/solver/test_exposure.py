@@ -133,3 +133,39 @@ def test_a_near_point_gathers_from_the_source_elements_children():
     np.testing.assert_allclose(got[np.inf], by_mean, rtol=1e-6)
     # the child at the point's foot is not the mean: the parent's average is far off
     assert abs(by_child / by_mean - 1) > 0.1
+
+
+def test_light_that_is_not_geometry_is_never_probed():
+    """A localised sub-scene's fixed emitter -- a square that emits, neither reflects nor
+    blocks light, nor is baked -- with a box standing on its right half: its elements
+    cast no exposure probes (what it sends does not depend on its exposure), and the
+    receiver above its left half gets the light of that half only, the box blocking the
+    rays to the other: E/pi = L F, F the closed form to the half square. The box's and
+    the receiver's elements are probed as before."""
+    from solver import SolverScene, SolverSettings, solve
+    from solver_scenes import grid, point_to_parallel_rectangle
+
+    emitter = grid(4, (0, 0, 0), (1, 0, 0), (0, 1, 0))              # front +z
+    box = open_box((0.5, 0, 0), (1, 1, 0.2), n=2)
+    h, c = 0.1, (0.25, 0.5)
+    recv = grid(1, (c[0] - 0.01, c[1] - 0.01, h), (0, 0.02, 0), (0.02, 0, 0))  # front -z
+    tri = np.concatenate([emitter, box, recv])
+    kind = np.repeat([0, 1, 2], [len(emitter), len(box), len(recv)])
+    L = 1.0
+    # the box is baked but black: it receives (so the scene's light has a sensible
+    # reference area, and its elements are probed) and reflects nothing
+    scene = SolverScene.build(
+        tri, rho=np.where(kind == 2, 0.5, 0.0)[:, None], baked=kind != 0,
+        emission=np.where(kind == 0, L, 0.0)[:, None], emission_two_sided=False,
+        occluder=kind != 0, object_id=kind)
+    sol = solve(scene, SolverSettings.preset("MEDIUM"))
+    H = sol.hierarchy
+    row = sol.root_source[H.root]
+    of = np.where(row >= 0, kind[np.maximum(row, 0)], -1)
+    assert (of == 0).any() and not H.probed[of == 0].any()
+    assert H.probed[of == 1].any() and H.probed[of == 2].any()
+    x = recv.reshape(-1, 3)
+    want = L * np.array([point_to_parallel_rectangle(p[0], p[1], h, 0.0, 0.5, 0.0, 1.0)
+                         for p in x])
+    got = sol.corner_values("IRRADIANCE", np.flatnonzero(kind == 2)).reshape(-1, 3).max(1)
+    np.testing.assert_allclose(got, want, rtol=0.02)
