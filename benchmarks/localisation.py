@@ -3,8 +3,9 @@ recursion depth 0 and 1 on the chair scenes (§5.2) and the office scenes (§5.3
 
 For each scene and method it prints seconds per phase (cluster, localise, link, solve,
 evaluate), elements, links, rays, clusters, and the differences against HIERARCHICAL (total
-reflected flux, per-vertex RMS relative E/pi without the objects' contact points with the
-floor), then the slope of log(time) against
+reflected flux, per-vertex RMS relative E/pi without the corners where parts touch:
+wheels on the floor, a monitor on the desk, :func:`scenes.description.contact_corners`),
+then the slope of log(time) against
 log(surfaces) per method (the target: LOCALISED <= 1.1 from 550 to 26,833 surfaces).
 
     python benchmarks/localisation.py --preset DRAFT --chairs 1 2 4 8 --offices 1 2 4 8 16
@@ -40,13 +41,13 @@ sys.path.insert(0, str(REPO))
 
 import bpy  # noqa: E402,F401  (mathutils, for the CDT, exists only after `import bpy`)
 
-from scenes.description import to_solver_scene  # noqa: E402
+from scenes.description import contact_corners, corner_rms, to_solver_scene  # noqa: E402
 from scenes.office import chairs_scene, office_scene  # noqa: E402
 from solver import Cancelled, SolverSettings, solve, solve_localised  # noqa: E402
 
 PHASES = ("cluster", "localise", "link", "solve", "evaluate")
 PROBE_RHO = 0.01  # --indirect: reflectances are scaled by this for the direct-light solve
-CONTACT = 0.01  # m: object corners this close above the floor are contact points
+CONTACT = 0.01  # m: corners this close to another object's surface are contact points
 
 
 def run(scene, settings, method, limit=None):
@@ -107,6 +108,10 @@ def main() -> None:
         scene, _ = to_solver_scene(desc)
         n = scene.n_triangles
         ref = None
+        # corners where parts touch (wheels on the floor, a monitor on the desk) are
+        # singular -- lit from one side, dark from the other, a few leaking rays --, and
+        # left out of the RMS column, as the LOD benchmark and the Cornell box leave them
+        touch = contact_corners(scene, CONTACT)
         dim = replace(scene, rho=scene.rho * PROBE_RHO) if args.indirect else None
         # every method once per round, --repeat rounds (interleaved, so that a slow spell
         # of the machine falls on all of them), each method's fastest run reported
@@ -148,14 +153,7 @@ def main() -> None:
                 ref = (refl, values)
             elif ref is not None:
                 d_flux = refl / ref[0] - 1
-                a, b = values.max(-1).ravel(), ref[1].max(-1).ravel()
-                # corners of objects where they touch the floor (wheels, legs) are
-                # singular (lit from one side, dark from the other): left out, as the
-                # Cornell benchmark leaves out its contact lines
-                floor = np.repeat(scene.object_id == 0, 3)
-                touch = ~floor & (scene.triangles[..., 2].ravel() < CONTACT)
-                keep = (b > 1e-2 * b.max()) & ~touch
-                rms = float(np.sqrt(np.mean(((a - b)[keep] / b[keep]) ** 2)))
+                rms = corner_rms(values, ref[1], touch)
             indirect = d_ind = float("nan")
             if dim is not None:
                 # the same method on the dim scene: its incident light is the direct light

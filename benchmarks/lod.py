@@ -51,7 +51,7 @@ sys.path.insert(0, str(REPO))
 
 import bpy  # noqa: E402,F401  (mathutils, for the CDT, exists only after `import bpy`)
 
-from scenes.description import contact_corners, to_solver_scene  # noqa: E402
+from scenes.description import contact_corners, corner_rms, to_solver_scene  # noqa: E402
 from scenes.heavy import heavy_scene  # noqa: E402
 from scenes.office import office_scene  # noqa: E402
 from solver import SolverSettings, solve_localised  # noqa: E402
@@ -115,12 +115,6 @@ def run(scene, settings):
     return sol, values, time.perf_counter() - t0
 
 
-def compare(values, ref_values, touch):
-    a, b = values.max(-1).ravel(), ref_values.max(-1).ravel()
-    keep = (b > 1e-2 * b.max()) & ~touch
-    return float(np.sqrt(np.mean(((a - b)[keep] / b[keep]) ** 2)))
-
-
 def lod_work(node) -> tuple[float, float]:
     """(seconds of the solves that LOD may shrink, seconds of every solve) in a localised
     report's cluster hierarchy (``report["hierarchy"]``): the clusters solved in one piece,
@@ -173,7 +167,7 @@ def offices(args):
                 extra = (f"{ref[0] / sec:8.2f} " + (
                     f"{c['lod_faces_before']:6d}>{c['lod_faces_after']:<6d}" if use else
                     f"{'':>13s}"))
-                d_flux, rms = refl / ref[1] - 1, compare(values, ref[2], touch)
+                d_flux, rms = refl / ref[1] - 1, corner_rms(values, ref[2], touch)
             print(f"office x{n:<2d} {scene.n_triangles:8d} {name:10s} {sec:8.2f} {extra} "
                   f"{c['elements']:9d} {c['links']:9d} {d_flux:+7.3f} {rms:6.3f}", flush=True)
 

@@ -149,6 +149,16 @@ def per_vertex(desc: SceneDescription, corners: np.ndarray, corner_values,
     return out
 
 
+def corner_rms(values: np.ndarray, ref: np.ndarray, leave_out: np.ndarray) -> float:
+    """RMS of the relative difference of two bakes' corner values (``corner_values``
+    arrays, brightest channel) against ``ref``, over the corners not in ``leave_out``
+    (:func:`contact_corners`) and not darker than 1 % of ref's brightest (where a
+    relative difference means nothing)."""
+    a, b = values.max(-1).ravel(), ref.max(-1).ravel()
+    keep = (b > 1e-2 * b.max()) & ~leave_out
+    return float(np.sqrt(np.mean(((a - b)[keep] / b[keep]) ** 2)))
+
+
 def contact_corners(scene, distance: float = 0.01) -> np.ndarray:
     """(n_tri * 3,) bool: triangle corners (in ``corner_values(...).reshape(-1, ...)``
     order) where parts touch: within ``distance`` (m) of another object's surface (wheels

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scenes.description import (MeshObject, SceneDescription, contact_corners,
+from scenes.description import (MeshObject, SceneDescription, contact_corners, corner_rms,
                                 to_solver_scene)
 from scenes.heavy import torus
 from scenes.office import area_light, floor, office_scene
@@ -296,12 +296,6 @@ def test_every_full_resolution_corner_gets_a_finite_value(tori):
 
 # ---------------------------------------------------------------------------- office
 
-def _rms(values, ref, keep):
-    a, b = values.max(-1).ravel(), ref.max(-1).ravel()
-    keep = keep & (b > 1e-2 * b.max())
-    return float(np.sqrt(np.mean(((a - b)[keep] / b[keep]) ** 2)))
-
-
 def _office_metrics(n, camera, far_prefix):
     """LOD on, LOD off and LOD off with seed 1 on office x``n``: per-vertex RMS relative
     E/pi without the corners where parts touch or are buried in each other (as
@@ -317,9 +311,10 @@ def _office_metrics(n, camera, far_prefix):
     far = np.repeat(np.isin(scene.object_id, [i for i, o in enumerate(desc.objects)
                                               if o.name.startswith(far_prefix)]), 3)
     v_on, v_off, v_noise = (s.corner_values() for s in (on, off, noise))
-    return dict(on=on, rms=_rms(v_on, v_off, keep), noise=_rms(v_noise, v_off, keep),
-                rms_far=_rms(v_on, v_off, keep & far),
-                noise_far=_rms(v_noise, v_off, keep & far),
+    return dict(on=on, rms=corner_rms(v_on, v_off, ~keep),
+                noise=corner_rms(v_noise, v_off, ~keep),
+                rms_far=corner_rms(v_on, v_off, ~(keep & far)),
+                noise_far=corner_rms(v_noise, v_off, ~(keep & far)),
                 d_flux=float(on.flux()["reflected"].max() / off.flux()["reflected"].max() - 1))
 
 
