@@ -49,8 +49,8 @@ class Hierarchy:
     def __init__(self, root_tri: np.ndarray, rho: np.ndarray, Be: np.ndarray,
                  weight: np.ndarray, exposed: np.ndarray | None = None):
         """``exposed`` (r,) bool: roots wholly exposed by definition, whose elements are
-        never probed (light that is not the scene's geometry: area lights, a localised
-        sub-scene's fixed emitters)."""
+        never probed (light that is not the scene's geometry: a localised sub-scene's
+        fixed emitters, see :func:`solver.solve.solve`)."""
         r = len(root_tri)
         self.root_exposed = np.zeros(r, bool) if exposed is None else np.asarray(exposed, bool)
         normal, area = normals_areas(root_tri)

@@ -135,7 +135,7 @@ def test_a_near_point_gathers_from_the_source_elements_children():
     assert abs(by_child / by_mean - 1) > 0.1
 
 
-def test_light_that_is_not_geometry_is_never_probed():
+def test_a_fixed_emitter_is_never_probed():
     """A localised sub-scene's fixed emitter -- a square that emits, neither reflects nor
     blocks light, nor is baked -- with a box standing on its right half: its elements
     cast no exposure probes (what it sends does not depend on its exposure), and the
