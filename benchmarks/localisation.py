@@ -137,7 +137,8 @@ def main() -> None:
                     best[method] = got
         for method, extra in methods:
             if method not in best:
-                if method not in cancelled and method.startswith("HIER") and (n > args.max_hierarchical or too_slow):
+                skipped = n > args.max_hierarchical or too_slow
+                if method not in cancelled and method.startswith("HIER") and skipped:
                     why = (f"> {args.max_hierarchical} surfaces" if n > args.max_hierarchical
                            else f"a smaller scene took over {args.hierarchical_limit:g} s")
                     print(f"{name:12s} {n:8d} {method:13s}  skipped ({why})")

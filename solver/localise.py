@@ -92,8 +92,8 @@ Layout: every stage works on a :class:`~solver.scene.SolverScene` (triangles and
 attributes as arrays, see :mod:`solver.scene`) and index arrays into it; a sub-scene is a
 ``SolverScene`` assembled by :func:`_assemble` from row selections of its parent plus new
 triangles (fixed emitters, proxies). Fixed emitters are triangles with emission, no
-reflectance, not baked and not occluding (the surface they stand for occludes through its
-own occluder copy).
+reflectance, not baked and not occluding (:meth:`~solver.scene.SolverScene.fixed_emitters`;
+the surface they stand for occludes through its own occluder copy).
 """
 from __future__ import annotations
 
@@ -177,12 +177,6 @@ def _assemble(parts: list[dict], lights) -> tuple[SolverScene, np.ndarray]:
     cols["material_id"] = cols["material_id"].astype(np.int32)
     cols["role"] = cols["role"].astype(np.int8)
     return SolverScene(lights=lights, **cols), starts
-
-
-def _fixed(scene: SolverScene) -> np.ndarray:
-    """(n,) bool: fixed emitters (light of a solved environment, or a proxy)."""
-    return (~scene.occluder & ~scene.baked & (scene.rho.max(1) == 0)
-            & (scene.emission.max(1) > 0))
 
 
 def _receiver(scene: SolverScene) -> np.ndarray:
@@ -345,7 +339,7 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
     if receivers is not None:
         recv_env &= receivers
     planes = _planes(tri, _groups(scene), recv_env)
-    emitters = tri[(scene.emission.max(1) > 0) & ~_fixed(scene)]
+    emitters = tri[(scene.emission.max(1) > 0) & ~scene.fixed_emitters()]
     pts, dirs, p_own, d_own = light_vertices(scene.lights, emitters)
     m = len(scene.lights)
     rate = settings.detach_threshold if settings.detach_threshold is not None \
@@ -1072,7 +1066,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             for k, r in new:
                 results[k] = _add(results[k], r)
             rounds[-1]["clusters_W"] = float(sum(r.flux["incident"].max() for _, r in new))
-            rounds[-1]["clusters"] = [dict(r.node, cluster=k) for k, r in new]  # of which
+            # each re-solve names the cluster it is of
+            rounds[-1]["clusters"] = [dict(r.node, cluster=k) for k, r in new]
             if not new:
                 break
 

@@ -164,6 +164,13 @@ class SolverScene:
     def n_triangles(self) -> int:
         return int(self.triangles.shape[0])
 
+    def fixed_emitters(self) -> np.ndarray:
+        """(n,) bool: light that is not geometry -- rows that emit, and neither reflect,
+        nor block light, nor are baked (a localised sub-scene's fixed emitters and shell
+        proxies, :mod:`solver.localise`)."""
+        return (~self.occluder & ~self.baked & (self.rho.max(1) == 0)
+                & (self.emission.max(1) > 0))
+
     def head(self, m: int) -> "SolverScene":
         """The scene of its first ``m`` triangles (the same lights)."""
         rows = {f.name: getattr(self, f.name)[:m] for f in fields(self) if f.name != "lights"}

@@ -429,25 +429,21 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
     weight = np.where(root_baked, 1.0, root_rho.max(1))
     clock.lap("prepare")
 
-    # a localised sub-scene's fixed emitters (emitters that neither reflect, nor block
-    # light, nor are baked) need no exposure probes: their radiance is already their
-    # surface's exposed part's, the objects that could enclose them block their rays as
-    # occluders, and a non-reflecting leaf radiates Be from its exposed part whatever that
-    # is. The probes took 16 rays per element, and most of a nested cluster's elements are
-    # fixed emitters. The area lights keep theirs: a light's probe rays that first meet a
-    # back face (an open mesh below it) lower its exposure, and so raise the refinement
-    # oracle's estimate of its light before the solve (B / e); without that, a chair's
-    # wheel underside 1.5 cm above the floor came out 25 % brighter in the localised
-    # bake (3 seeds), farther from HIERARCHICAL's
-    stand_in = ((scene.emission[src].max(1) > 0) & (scene.rho[src].max(1) <= 0)
-                & ~scene.occluder[src] & ~scene.baked[src])
-    exposed = np.concatenate([stand_in, np.zeros(len(v_tri), bool)])
+    # a localised sub-scene's fixed emitters (SolverScene.fixed_emitters) need no exposure
+    # probes: their radiance is already their surface's exposed part's, the objects that
+    # could enclose them block their rays as occluders, and a non-reflecting leaf radiates
+    # Be from its exposed part whatever that is. The probes took 16 rays per element, and
+    # most of a nested cluster's elements are fixed emitters. The area lights keep theirs:
+    # a light's probe rays that first meet a back face (an open mesh below it) lower its
+    # exposure, and so raise the refinement oracle's estimate of its light before the solve
+    # (B / e); without that, a chair's wheel underside 1.5 cm above the floor came out 25 %
+    # brighter in the localised bake (3 seeds), farther from HIERARCHICAL's
+    exposed = np.concatenate([scene.fixed_emitters()[src], np.zeros(len(v_tri), bool)])
     H = Hierarchy(root_tri, root_rho, np.pi * root_Le, weight, exposed)
     occ_tri = scene.triangles[scene.occluder & ~degenerate]
     occ = Occluders(occ_tri) if occluders is None else occluders
     rays0 = occ.rays
-    # the scene's own extent, shared occluders or not
-    extent = 1.0 / (occ.scale if occluders is None else Occluders.unit_box(occ_tri)[1])
+    extent = 1.0 / Occluders.unit_box(occ_tri)[1]   # the scene's own, shared occluders or not
     a_recv = float(root_area[receiver].sum())
     if a_recv <= 0:
         raise SolverError("nothing to bake: the baked objects have no area")
