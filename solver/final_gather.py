@@ -192,7 +192,7 @@ class FinalGather:
                 vl = self.V[pl]
                 known = ((vl == 0.0) | (vl == 1.0)) & reuse[pp]
                 vis[known], trace = vl[known], ~known
-            for r in np.unique(rays):
+            for r in np.flatnonzero(np.bincount(rays)):   # np.unique sorts, 30x slower
                 lit = np.flatnonzero((f > 0) & trace & (rays == r))
                 if len(lit) == 0:
                     continue

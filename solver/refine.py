@@ -438,7 +438,7 @@ class Refiner:
         # pieces of a fixed size, each with its own generator drawn here in order: the
         # result does not depend on how many threads evaluate them
         jobs = []
-        for k in np.unique(K)[::-1]:
+        for k in np.flatnonzero(np.bincount(K))[::-1]:   # np.unique sorts, 30x slower
             i = np.flatnonzero(K == k)
             jobs += [(i[s:s + PIECE], int(k)) for s in range(0, len(i), PIECE)]
         seeds = self.rng.integers(1 << 62, size=len(jobs))
