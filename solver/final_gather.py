@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from .form_factors import point_to_clipped_triangle, point_to_triangle_bound
-from .geometry import child_bary, sample_in_front
+from .geometry import child_bary, points_at, sample_bary, sample_in_front
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
 from .parallel import batch_rng, keyed_uniform, ordered_map
@@ -82,7 +82,8 @@ class FinalGather:
         return out + direct
 
     def transfer(self, root: np.ndarray, bary: np.ndarray, sink,
-                 link_visibility=False, descend=1.0, analytic=True) -> np.ndarray:
+                 link_visibility=False, descend=1.0, analytic=True,
+                 spread: np.ndarray | None = None) -> np.ndarray:
         """The final gather as weights, independent of the radiosities. For points (root
         rows (k,), barycentrics (k,3)) calls ``sink(point (m,), source element (m,), F V
         (m,))`` batch by batch -- F the exact form factor from the point times the link's
@@ -94,7 +95,13 @@ class FinalGather:
         solve, not for output points, whose shadows must be sharp); a bool, or one per
         point. ``descend``: pairs that bring a point more than ``descend`` times
         ``bright`` descend to the source's children (:meth:`_descend`); inf: none.
-        ``analytic``: False leaves out the analytic lights (zeros returned)."""
+        ``analytic``: False leaves out the analytic lights (zeros returned).
+        ``spread`` (k,): an element per point (-1: none) over which the shadow rays of the
+        point's pairs with an emitting source start, stratified, instead of at the point:
+        the direct light's visibility is then the element's mean, as a link's own rays
+        measure it (the leaves' gather: a leaf at the minimum area across a shadow edge
+        must radiate its mean direct light, as the analytic lights' is, not its centre's;
+        the bounced light varies slowly enough for the centre to stand for the leaf)."""
         H = self.H
         k = len(root)
         out = np.zeros((k, 3))
@@ -198,6 +205,10 @@ class FinalGather:
                     continue
                 y = sample_in_front(x[pp[lit]], n[pp[lit]], H.tri[q[lit]], int(r), rng)
                 xa = np.repeat(x[pp[lit]][:, None], r, 1)
+                if spread is not None:
+                    over = np.where(emits[q[lit]], spread[pp[lit]], -1)   # direct light
+                    s_ = np.flatnonzero(over >= 0)
+                    xa[s_] = points_at(H.tri[over[s_]], sample_bary(len(s_), int(r), rng))
                 v, ahead = sample_visibility(H, self.occ, q[lit], xa, n[pp[lit]], y,
                                              np.ones(y.shape[:2], bool))
                 vis[lit] = v.sum(1) / np.maximum(ahead.sum(1), 1)

@@ -314,7 +314,10 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     where its variation was under the threshold, or at the minimum area: each one's
     mean over its exposed part, where the leaf's centre is one point of it -- a leaf
     at the minimum area across a box's shadow edge, its centre in the shadow, radiated
-    nothing, and the box's corner on the floor beside it lost the floor's light.
+    nothing, and the box's corner on the floor beside it lost the floor's light. The
+    light of emitting elements (area lights, emissive triangles) is the leaf's mean in
+    the same way: the shadow rays of its pairs with them start all over the leaf
+    (:meth:`FinalGather.transfer`'s ``spread``).
     Returns (Ht, iterations, residual)."""
     leaves = H.leaves
     rng = np.random.default_rng((settings.seed, 7933))
@@ -345,8 +348,15 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     parts = []
     # a partly enclosed leaf's links were traced from points mostly inside: their
     # visibility says nothing about its points outside
+    # the shadow rays to emitters start all over a leaf: it radiates its mean direct light,
+    # not its centre's (a wheel's facet at the minimum area across the shadow of the
+    # caster's stem on it, its centre in the shadow, was black: the stem's underside above
+    # it came out 40 % too dark against Cycles); a partly enclosed leaf's from its point
+    # outside. Bounced light: from the centre (spread as well, the chairs against Cycles came
+    # out about the same and the Cornell box's vertices 1 % worse)
     gather.transfer(root, bary, lambda pp, q, fv: parts.append((pp, q, fv)),
-                    link_visibility=~part[owner], descend=LEAF_DESCEND, analytic=False)
+                    link_visibility=~part[owner], descend=LEAF_DESCEND, analytic=False,
+                    spread=np.where(part[owner], -1, leaves[owner]))
     pp, q, fv = (np.concatenate([p[i] for p in parts]) if parts else np.zeros(0, np.int64)
                  for i in range(3))
     keep = fv > 0

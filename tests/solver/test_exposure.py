@@ -169,3 +169,39 @@ def test_a_fixed_emitter_is_never_probed():
                          for p in x])
     got = sol.corner_values("IRRADIANCE", np.flatnonzero(kind == 2)).reshape(-1, 3).max(1)
     np.testing.assert_allclose(got, want, rtol=0.02)
+
+
+def test_a_leaf_across_a_shadow_edge_radiates_its_mean_direct_light():
+    """A right triangle of 10 cm legs, one leaf at the minimum element area, under an
+    emitting square, with a plate 2 mm above it covering its part at x < 0 (its centre
+    too): it reflects rho E A / 4, E the closed form without the plate, A / 4 its part
+    at x > 0. Gathered from its centre, as before, it reflected nothing of the direct
+    light (a chair's caster stem then saw the wheel facet below it black, 40 % too dark
+    against Cycles). 32 shadow rays per link: a link whose few rays all agree lends the
+    leaf's gather its verdict (a quarter lit: all of 8 rays dark one time in ten)."""
+    from solver import SolverScene, SolverSettings, solve
+    from solver_scenes import grid, point_to_parallel_rectangle
+
+    emitter = grid(2, (-0.5, -0.5, 1.0), (0, 1, 0), (1, 0, 0))           # front -z
+    leaf = np.array([[(-0.05, -0.05, 0.0), (0.05, -0.05, 0.0), (-0.05, 0.05, 0.0)]])
+    # the plate faces the leaf (its probes then find it outside, not enclosed)
+    plate = grid(1, (-0.06, -0.06, 0.002), (0, 0.12, 0), (0.06, 0, 0))   # x < 0
+    # a black floor far below, baked: the scene's light gets a sensible reference area
+    floor = grid(1, (-1, -1, -0.5), (2, 0, 0), (0, 2, 0))
+    tri = np.concatenate([emitter, leaf, plate, floor])
+    kind = np.repeat([0, 1, 2, 3], [len(emitter), len(leaf), len(plate), len(floor)])
+    L, rho = 1.0, 0.5
+    scene = SolverScene.build(
+        tri, rho=np.where(kind == 1, rho, 0.0)[:, None], baked=kind % 2 == 1,
+        emission=np.where(kind == 0, L, 0.0)[:, None], emission_two_sided=False,
+        occluder=kind == 2, object_id=kind)
+    E = np.pi * L * point_to_parallel_rectangle(0.0, 0.0, 1.0, -0.5, 0.5, -0.5, 0.5)
+    want = rho * E * 0.005 / 4
+    for seed in range(3):
+        sol = solve(scene, SolverSettings.preset("MEDIUM", min_area=0.01, shadow_rays=32,
+                                                 seed=seed))
+        H = sol.hierarchy
+        of = kind[np.maximum(sol.root_source[H.root], 0)]
+        assert ((of[H.leaves] == 1) & (H.level[H.leaves] == 0)).sum() == 1  # not split
+        got = sol.flux(kind == 1)["reflected"].max()
+        assert abs(got / want - 1) < 0.05, (seed, got / want)
