@@ -4,7 +4,8 @@ recursion depth 0 and 1 on the chair scenes (§5.2) and the office scenes (§5.3
 For each scene and method it prints seconds per phase (cluster, localise, link, solve,
 evaluate), elements, links, rays, clusters, and the differences against HIERARCHICAL (total
 reflected flux, per-vertex RMS relative E/pi without the corners where parts touch:
-wheels on the floor, a monitor on the desk, :func:`scenes.description.contact_corners`),
+wheels on the floor, a monitor on the desk, :func:`scenes.description.contact_corners`;
+on chairs x2 also against a Cycles bake per corner, :data:`CYCLES`),
 then the slope of log(time) against
 log(surfaces) per method (the target: LOCALISED <= 1.1 from 550 to 26,833 surfaces).
 
@@ -41,13 +42,17 @@ sys.path.insert(0, str(REPO))
 
 import bpy  # noqa: E402,F401  (mathutils, for the CDT, exists only after `import bpy`)
 
-from scenes.description import contact_corners, corner_rms, to_solver_scene  # noqa: E402
+from scenes.description import (contact_corners, corner_rms, reference_corners,  # noqa: E402
+                                to_solver_scene)
 from scenes.office import chairs_scene, office_scene  # noqa: E402
 from solver import Cancelled, SolverSettings, solve, solve_localised  # noqa: E402
 
 PHASES = ("cluster", "localise", "link", "solve", "evaluate")
 PROBE_RHO = 0.01  # --indirect: reflectances are scaled by this for the direct-light solve
 CONTACT = 0.01  # m: corners this close to another object's surface are contact points
+# Cycles per-corner references (scripts/cycles_reference.py --scene chairs2): the RMS of
+# every method against Cycles, HIERARCHICAL's own error included (column vsCyc)
+CYCLES = {"chairs x2": REPO / "benchmarks" / "data" / "chairs2_cycles.npz"}
 
 
 def run(scene, settings, method, limit=None):
@@ -98,7 +103,7 @@ def main() -> None:
     head = (f"{'scene':12s} {'surfaces':>8s} {'method':13s} {'total s':>8s} "
             + " ".join(f"{p:>8s}" for p in PHASES)
             + f" {'elements':>9s} {'links':>9s} {'rays':>10s} {'clusters':>8s}"
-            + f" {'dFlux':>7s} {'RMS':>6s}"
+            + f" {'dFlux':>7s} {'RMS':>6s} {'vsCyc':>6s}"
             + (f" {'indirect':>9s} {'dIndir':>7s}" if args.indirect else ""))
     print(head)
     times: dict[str, list] = {m: [] for m, _ in methods if "seed" not in m}
@@ -112,6 +117,8 @@ def main() -> None:
         # singular -- lit from one side, dark from the other, a few leaking rays --, and
         # left out of the RMS column, as the LOD benchmark and the Cornell box leave them
         touch = contact_corners(scene, CONTACT)
+        cycles = (reference_corners(desc, np.load(CYCLES[name]))
+                  if name in CYCLES and CYCLES[name].exists() else None)
         dim = replace(scene, rho=scene.rho * PROBE_RHO) if args.indirect else None
         # every method once per round, --repeat rounds (interleaved, so that a slow spell
         # of the machine falls on all of them), each method's fastest run reported
@@ -155,6 +162,8 @@ def main() -> None:
             elif ref is not None:
                 d_flux = refl / ref[0] - 1
                 rms = corner_rms(values, ref[1], touch)
+            vs_cycles = (corner_rms(values, cycles, touch) if cycles is not None
+                         else float("nan"))
             indirect = d_ind = float("nan")
             if dim is not None:
                 # the same method on the dim scene: its incident light is the direct light
@@ -172,7 +181,7 @@ def main() -> None:
             print(f"{name:12s} {n:8d} {method:13s} {sec:8.2f} "
                   + " ".join(f"{ph.get(p, 0.0):8.2f}" for p in PHASES)
                   + f" {c.get('elements', 0):9d} {c.get('links', 0):9d} {c.get('rays', 0):10d}"
-                  + f" {c.get('clusters', 0):8d} {d_flux:+7.3f} {rms:6.3f}"
+                  + f" {c.get('clusters', 0):8d} {d_flux:+7.3f} {rms:6.3f} {vs_cycles:6.3f}"
                   + (f" {indirect:9.2f} {d_ind:+7.3f}" if dim is not None else "")
                   + ("  runs " + " ".join(f"{t:.2f}" for t in runs[method])
                      if args.repeat > 1 else ""), flush=True)

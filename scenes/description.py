@@ -29,14 +29,16 @@ corner, the vertex index within its object (``object_id`` says which object). Tr
 object ``i`` are contiguous and in face order; ``object_id == i``.
 :func:`per_vertex` averages corner values onto the objects' vertices, and
 :func:`contact_corners` finds the corners where objects touch (left out of per-vertex
-comparisons).
+comparisons). :func:`split_corners` gives every face corner its own vertex (for a Cycles
+reference per corner: Blender's vertex bake evaluates a shared vertex on one face only),
+and :func:`reference_corners` lays such a reference out as the solver's corner values.
 
 The solver is imported lazily, relatively when ``scenes`` is a subpackage of the add-on,
 else as the top-level ``solver`` (the repository root on ``sys.path``, as ``tests/`` do).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -84,6 +86,18 @@ class SceneDescription:
         return next(o for o in self.objects if o.name == name)
 
 
+def split_corners(desc: SceneDescription) -> SceneDescription:
+    """``desc`` with no vertex shared between faces: every face corner its own vertex,
+    numbered face by face (vertex ``m i + c`` is corner ``c`` of face ``i``, ``m`` the
+    faces' corner count), the geometry unchanged. Blender's vertex bake evaluates a vertex
+    once, on one of its faces, so a Cycles reference per corner (a chair's edges, where
+    faces of unlike normals meet) is baked on this."""
+    objects = [replace(o, vertices=o.vertices[o.faces.ravel()],
+                       faces=np.arange(o.faces.size).reshape(o.faces.shape))
+               for o in desc.objects]
+    return SceneDescription(objects=objects, lights=list(desc.lights))
+
+
 def to_solver_scene(desc: SceneDescription):
     """Convert to the solver's input.
 
@@ -114,6 +128,22 @@ def to_solver_scene(desc: SceneDescription):
                               emission_two_sided=True, object_id=oid,
                               lights=Lights.from_list(desc.lights), role=role)
     return scene, cat(corners, (0, 3)).astype(np.int64)
+
+
+def reference_corners(desc: SceneDescription, ref) -> np.ndarray:
+    """A per-corner reference bake of ``desc`` -- ``ref`` the arrays of
+    ``scripts/cycles_reference.py`` for :func:`split_corners` of it (``value/<name>``,
+    ``position/<name>`` per split vertex) -- as (n_tri, 3, 3) values at the corners of
+    :func:`to_solver_scene`'s triangles, the layout of ``Solution.corner_values``."""
+    split = split_corners(desc)
+    scene, corners = to_solver_scene(split)
+    out = np.zeros(corners.shape + (3,))
+    for k, o in enumerate(split.objects):
+        if not np.allclose(ref[f"position/{o.name}"], o.vertices, atol=1e-6):
+            raise ValueError(f"{o.name}: the reference was baked on other geometry")
+        m = scene.object_id == k
+        out[m] = ref[f"value/{o.name}"][corners[m]]
+    return out
 
 
 def per_vertex(desc: SceneDescription, corners: np.ndarray, corner_values,

@@ -4,6 +4,8 @@ Usage::
 
     python scripts/cycles_reference.py --scene cornell --samples 4096 \
         --out benchmarks/data/cornell_cycles.npz [--ladder] [--grid 32]
+    python scripts/cycles_reference.py --scene chairs2 --samples 65536 \
+        --out benchmarks/data/chairs2_cycles.npz
     python scripts/cycles_reference.py --verify     # check DESIGN.md's light conventions
 
 The bake: Cycles DIFFUSE, pass_filter {DIRECT, INDIRECT} (no COLOR) into a CORNER-domain
@@ -17,7 +19,9 @@ Output ``.npz`` layout (``name`` = object name, ``V`` its vertex count):
 key                        shape/dtype meaning
 =========================  ==========  ===================================================
 objects                    (k,) str    object names, in the description's order
-value/<name>               (V,3) f8    per-vertex E/pi, RGB (mean of the vertex's corners)
+value/<name>               (V,3) f8    per-vertex E/pi, RGB (mean of the vertex's corners;
+                                       'chairs2': a vertex is a face corner, see
+                                       :func:`scene_by_name`)
 position/<name>            (V,3) f8    vertex positions, world space
 samples, seed, seconds     ()          reference bake: samples, Cycles seed, wall seconds
 grid, threads, blender     ()          scene grid, Cycles threads, Blender version string
@@ -50,7 +54,8 @@ import bpy  # noqa: E402
 
 from scenes.blender_build import build  # noqa: E402
 from scenes.cornell import cornell_box, grid_quad  # noqa: E402
-from scenes.description import MeshObject, SceneDescription  # noqa: E402
+from scenes.description import MeshObject, SceneDescription, split_corners  # noqa: E402
+from scenes.office import chairs_scene  # noqa: E402
 
 ATTR = "CyclesBake"
 LADDER = (16, 64, 256, 1024)
@@ -178,9 +183,15 @@ def texel_masks(covered, ref) -> tuple:
 
 
 def scene_by_name(name: str, grid: int) -> SceneDescription:
+    """'cornell': the Cornell box (``grid``); 'chairs2': the localisation benchmark's two
+    chairs (``chairs_scene(2, seed=2)``) with every face corner its own vertex
+    (:func:`scenes.description.split_corners`): their vertices join faces of unlike
+    normals, and Blender's vertex bake evaluates a shared vertex on one face only."""
     if name == "cornell":
         return cornell_box(grid)
-    raise SystemExit(f"unknown scene {name!r} (known: cornell)")
+    if name == "chairs2":
+        return split_corners(chairs_scene(2, seed=2))
+    raise SystemExit(f"unknown scene {name!r} (known: cornell, chairs2)")
 
 
 def run_reference(args) -> None:

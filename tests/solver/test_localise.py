@@ -2,10 +2,12 @@
 (:mod:`solver.localise`): energy, coupling, the report's cluster hierarchy."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from scenes.description import to_solver_scene
+from scenes.description import contact_corners, corner_rms, reference_corners, to_solver_scene
 from scenes.office import chairs_scene, office_scene
 from solver import SolverSettings, solve, solve_localised
 
@@ -46,6 +48,32 @@ def test_localised_values_are_finite_and_non_negative(one_chair):
     _, _, loc, _ = one_chair
     v = loc.corner_values("RADIANCE")
     assert np.isfinite(v).all() and (v >= 0).all()
+
+
+CHAIRS_CYCLES = Path(__file__).resolve().parents[2] / "benchmarks" / "data" / "chairs2_cycles.npz"
+
+
+@pytest.mark.skipif(not CHAIRS_CYCLES.exists(), reason="no cached Cycles reference")
+def test_localised_chairs_against_cycles_per_corner():
+    """Two chairs on a floor against a Cycles bake per corner (65536 samples, its noise
+    ~0.5 %; scripts/cycles_reference.py --scene chairs2), the corners where parts touch
+    left out: at DRAFT the seats, backs and gas cylinders (above 15 cm) within 4 % for
+    both methods (2.4 and 2.6 % measured), and LOCALISED over all the corners no further from
+    Cycles than HIERARCHICAL is, within a tenth of it (0.176 both; the error of both is
+    in the five-star bases, whose wheels are finer than DRAFT's minimum element area)."""
+    desc = chairs_scene(2, seed=2)
+    scene, _ = to_solver_scene(desc)
+    ref = reference_corners(desc, np.load(CHAIRS_CYCLES))
+    touch = contact_corners(scene)
+    low = (scene.triangles[..., 2] <= 0.15).reshape(-1)        # the bases
+    st = SolverSettings.preset("DRAFT", threads=2)
+    err = {}
+    for name, fn in (("HIERARCHICAL", solve), ("LOCALISED", solve_localised)):
+        v = fn(scene, st).corner_values("IRRADIANCE")
+        err[name] = corner_rms(v, ref, touch)
+        err[name, "above 15 cm"] = corner_rms(v, ref, touch | low)
+        assert err[name, "above 15 cm"] < 0.04, err
+    assert err["LOCALISED"] < 1.1 * err["HIERARCHICAL"], err
 
 
 def _rms_above_contact(scene, a, b):
