@@ -1,6 +1,7 @@
-"""Sources partly inside a closed object (the floor under a box's edge) and sources much
-nearer an output point than the receiver element holding their link: the pieces of the
-solver that keep a contact line right, each against a closed form."""
+"""Sources partly inside a closed object (the floor under a box's edge), sources much
+nearer an output point than the receiver element holding their link, and a leaf across a
+shadow edge (it radiates its mean direct light): the pieces of the solver that keep a
+contact line right, each against a closed form."""
 import numpy as np
 
 from solver import Lights

@@ -88,8 +88,8 @@ def _rms_above_contact(scene, a, b):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 4: at DRAFT the per-vertex RMS vs HIERARCHICAL "
-                   "above the contact points is 16 % (HIERARCHICAL's own seed-to-seed noise: "
-                   "7 %; the wheels' lowest 4 cm: 30 %, where each solve's floor leaves, "
+                   "above the contact points is 13 % (HIERARCHICAL's own seed-to-seed noise: "
+                   "7 %; the wheels' lowest 4 cm: 23 %, where each solve's floor leaves, "
                    "triangulated differently around the cut footprint, are several cm wide); "
                    "target 5 %, met at MEDIUM (the test below)")
 def test_localised_per_vertex_within_5_percent_of_hierarchical_at_draft(one_chair):

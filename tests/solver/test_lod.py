@@ -337,7 +337,7 @@ def test_office_lod_per_vertex_within_the_solvers_seed_noise(office2):
     realisation of its refinement and final gather, and two LOD-off bakes with different
     seeds already differ per vertex (by ~9 % RMS at DRAFT, ~9 % over the far group). Over
     the simplified group, LOD on against LOD off differs by at most 3 points more than
-    that (10.7 % measured against 9.0 %; 23 % when its corners took the normals of the
+    that (10.1 % measured against 9.2 %; 23 % when its corners took the normals of the
     stand-in faces around their vertices); the unsimplified group's solve is the same
     one, bit for bit."""
     m = office2
@@ -346,8 +346,8 @@ def test_office_lod_per_vertex_within_the_solvers_seed_noise(office2):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 7's literal target: per-vertex RMS LOD on vs off "
-                   "is 7.4 % at DRAFT on office x2 without contact corners (target 3 %), while "
-                   "LOD off with seed 1 against seed 0 differs by 8.8 %: at DRAFT the "
+                   "is 7.0 % at DRAFT on office x2 without contact corners (target 3 %), while "
+                   "LOD off with seed 1 against seed 0 differs by 8.5 %: at DRAFT the "
                    "solver's seed-to-seed noise alone is above the target (see "
                    "test_office_lod_per_vertex_within_the_solvers_seed_noise). At MEDIUM "
                    "(noise 2.1 %) LOD differed by 4.6 % (measured before footprint pieces "
