@@ -193,6 +193,8 @@ class FinalGather:
                 pp, q, f, pl, budget = self._descend(x, n, pp, q, f, pl, budget, light,
                                                      descend * self.bright)
             rays = ray_counts(budget)
+            # the element each pair's shadow rays start over (-1: at the point itself)
+            over = None if spread is None else np.where(emits[q], spread[pp], -1)
             vis = np.zeros(len(pp))
             trace = np.ones(len(pp), bool)
             if reuse.any():
@@ -205,10 +207,10 @@ class FinalGather:
                     continue
                 y = sample_in_front(x[pp[lit]], n[pp[lit]], H.tri[q[lit]], int(r), rng)
                 xa = np.repeat(x[pp[lit]][:, None], r, 1)
-                if spread is not None:
-                    over = np.where(emits[q[lit]], spread[pp[lit]], -1)   # direct light
-                    s_ = np.flatnonzero(over >= 0)
-                    xa[s_] = points_at(H.tri[over[s_]], sample_bary(len(s_), int(r), rng))
+                if over is not None:
+                    o = over[lit]
+                    s_ = np.flatnonzero(o >= 0)
+                    xa[s_] = points_at(H.tri[o[s_]], sample_bary(len(s_), int(r), rng))
                 v, ahead = sample_visibility(H, self.occ, q[lit], xa, n[pp[lit]], y,
                                              np.ones(y.shape[:2], bool))
                 vis[lit] = v.sum(1) / np.maximum(ahead.sum(1), 1)

@@ -346,14 +346,13 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     t = H.tri[root]
     bary = barycentric(x, t[:, 0], t[:, 1], t[:, 2])
     parts = []
-    # a partly enclosed leaf's links were traced from points mostly inside: their
-    # visibility says nothing about its points outside
-    # the shadow rays to emitters start all over a leaf: it radiates its mean direct light,
-    # not its centre's (a wheel's facet at the minimum area across the shadow of the
-    # caster's stem on it, its centre in the shadow, was black: the stem's underside above
-    # it came out 40 % too dark against Cycles); a partly enclosed leaf's from its point
-    # outside. Bounced light: from the centre (spread as well, the chairs against Cycles came
-    # out about the same and the Cornell box's vertices 1 % worse)
+    # A leaf's shadow rays to emitters start all over it (spread): it radiates its mean
+    # direct light, not its centre's (a wheel facet at the minimum area across its caster
+    # stem's shadow, centre in the shadow, was black, and the stem's underside above it
+    # 40 % too dark against Cycles). Its bounced light is gathered at the centre (spread
+    # too: the chairs about the same, the Cornell box 1 % worse). A partly enclosed leaf
+    # gathers all of it at its point outside, and its links' visibility, traced from
+    # points mostly inside, says nothing there.
     gather.transfer(root, bary, lambda pp, q, fv: parts.append((pp, q, fv)),
                     link_visibility=~part[owner], descend=LEAF_DESCEND, analytic=False,
                     spread=np.where(part[owner], -1, leaves[owner]))
