@@ -10,7 +10,9 @@ to the leaves (the link was judged from the receiver element as a whole; the poi
 at the source's very edge, as a box's foot beside the floor element it stands on). The result
 is a function of position only, so vertex colours and texels have no seams at element
 boundaries and shadow edges are as sharp as the output points are dense. A point on a crease
-takes the limit from inside its own surface (as Cycles' vertex bake does).
+takes the limit from inside its own surface (as Cycles' vertex bake does); a point at a
+contact line (a box's side at the floor) takes the nearby source's radiosity at its foot,
+where all of that source's weight for it lies, rather than the source element's mean.
 
 Layout: the links are kept sorted by receiver (CSR: ``start``, ``count`` per element); a batch
 of ``k`` points expands to ``(point, link)`` pairs through the points' ancestor paths.
@@ -20,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from .form_factors import point_to_clipped_triangle, point_to_triangle_bound
-from .geometry import child_bary, points_at, sample_bary, sample_in_front
+from .geometry import barycentric, child_bary, points_at, sample_bary, sample_in_front
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
 from .parallel import batch_rng, keyed_uniform, ordered_map
@@ -32,6 +34,11 @@ BATCH_PAIRS = 1 << 16   # (point, link) pairs per array step
 EMITTER_RAYS = 4        # times the shadow rays, per point and bright emitting source
 DIM_PAIR = 1.0          # pairs bringing less than this x the BF threshold get fewer rays
 INSET = 1e-4            # of the way from an output point to its leaf's centre
+NEAR_POINT = 0.05       # a point this close to a source (height over radius) takes the
+                        # source's radiosity at its foot (FinalGather.irradiance)
+NEAR_NUDGE = 1e-3       # the foot moved this much of the source's radius off a contact line
+NEAR_COS = 0.5          # ... for normals this far from parallel (a wall at the floor, not a
+                        # thin gap: FinalGather._near)
 
 
 class FinalGather:
@@ -68,18 +75,91 @@ class FinalGather:
             active = active[H.first_child[e[active]] >= 0]
         return e
 
-    def irradiance(self, root: np.ndarray, bary: np.ndarray) -> np.ndarray:
-        """Irradiance H (k,3) at points (root rows (k,), barycentrics (k,3))."""
+    def points(self, root: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The gather points (k,3) of (root rows (k,), barycentrics (k,3)) and their leaves
+        (k,): each point moved a hair (INSET of the way) towards its leaf's centre, so that
+        a point on a crease takes the limit from inside its surface, as Cycles' vertex
+        bake does, rather than seeing the adjoining wall edge-on."""
+        e = self.leaf_of(root, bary)
+        x = np.einsum("kc,kcx->kx", bary, self.H.tri[root])
+        x += INSET * (self.H.centre[e] - x)
+        return x, e
+
+    def irradiance(self, root: np.ndarray, bary: np.ndarray, near: bool = True) -> np.ndarray:
+        """Irradiance H (k,3) at points (root rows (k,), barycentrics (k,3)).
+
+        ``near``: a point closer to a source than :data:`NEAR_POINT` times the source's
+        radius (its height over the source's plane, its foot on the source: a box's side
+        at the floor it stands on, the floor at the box's foot) takes that source's
+        radiosity at its foot instead of the source's mean: the form factor's weight is
+        then all within a few heights of the foot, and the source's radiosity varies
+        over the source -- the floor under a box's dark side darkens towards the foot.
+        The radiosity at the foot is its own gather there (without this rule, so one
+        level deep), times the source's reflectance, plus its emission. With the
+        source's mean, the DRAFT Cornell box's contact-line vertices on the boxes' dark
+        sides came out up to 2x too bright against Cycles (a 3 cm floor leaf, a quarter
+        of it outside the box, radiating its mean B / e of the exposed part's brighter
+        end)."""
         H = self.H
         out = np.zeros((len(root), 3))
+        x = self.points(root, bary)[0] if near else None
+        n = H.normal[root]
+        close = []
 
         def add(pp, q, fv):
             contrib = fv[:, None] * H.exposed_B(q)
+            if near:
+                hit, y = self._near(x[pp], n[pp], q)
+                close.append((pp[hit], q[hit], fv[hit], y))
+                contrib[hit] = 0.0
             for ch in range(3):
                 out[:, ch] += np.bincount(pp, contrib[:, ch], minlength=len(root))
 
         direct = self.transfer(root, bary, add)
+        if close:
+            pp, q, fv, y = (np.concatenate(a) for a in zip(*close))
+            if len(pp):
+                r = H.root[q]
+                E = self.irradiance(r, barycentric(y, *H.tri[r].transpose(1, 0, 2)),
+                                    near=False)
+                B = H.rho[q] * E + H.Be[q]
+                for ch in range(3):
+                    out[:, ch] += np.bincount(pp, fv * B[:, ch], minlength=len(root))
         return out + direct
+
+    def _near(self, x: np.ndarray, n: np.ndarray, q: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """Which (point, source) pairs are near (see :meth:`irradiance`): (m,) bool, and
+        for those the foot points (h,3) on the sources, moved NEAR_NUDGE of the source's
+        radius along the point's normal within the source's plane (off a contact line,
+        where the foot would lie on the point's own surface's edge, half inside the
+        object standing there). Reflecting sources only (an emitter's light is uniform),
+        and only where the normals are at least acos(NEAR_COS) from parallel: in a thin
+        gap (a chair wheel's down-facing facet at the floor) the light changes within
+        the gap's height, finer than any foot a few shadow-ray offsets out can sample
+        (such a foot, 1 mm out, came out lit: the facet's corner 2.62 where Cycles has
+        0.05-0.15, and the floor leaf's mean gave 0.69). Smaller nudges were better on
+        both measured scenes: Cornell DRAFT contact vertices 0.196 RMS at 1e-3 of the
+        radius, 0.244 at 64 ray offsets; chairs x2 MEDIUM median |error| at contact
+        corners 0.071 against 0.075 at 8 offsets and 0.091 at 64 (before: 0.154)."""
+        H = self.H
+        nq = H.normal[q]
+        h = np.einsum("kx,kx->k", x - H.centre[q], nq)
+        hit = ((h > 0) & (h < NEAR_POINT * H.radius[q]) & (H.rho[q].max(1) > 0)
+               & (np.abs(np.einsum("kx,kx->k", n, nq)) <= NEAR_COS))
+        i = np.flatnonzero(hit)
+        if len(i) == 0:
+            return hit, np.zeros((0, 3))
+        y = x[i] - h[i, None] * nq[i]
+        b = barycentric(y, *H.tri[q[i]].transpose(1, 0, 2))
+        inside = b.min(1) >= 0.0
+        i, y = i[inside], y[inside]
+        hit[:] = False
+        hit[i] = True
+        t = n[i] - np.einsum("kx,kx->k", n[i], nq[i])[:, None] * nq[i]
+        tl = np.linalg.norm(t, axis=1)
+        y += (NEAR_NUDGE * H.radius[q[i]] / tl)[:, None] * t   # |t| >= sin(acos(NEAR_COS))
+        return hit, y
 
     def transfer(self, root: np.ndarray, bary: np.ndarray, sink,
                  link_visibility=False, descend=1.0, analytic=True,
@@ -109,13 +189,8 @@ class FinalGather:
             return out
         reuse = np.broadcast_to(np.asarray(link_visibility, bool), (k,))
         n = H.normal[root]
+        x, e = self.points(root, bary)
         # ancestor paths: (point, element) pairs, leaf first
-        e = self.leaf_of(root, bary)
-        # points are moved a hair (INSET of the way) towards their leaf's centre: a point on a
-        # crease takes the limit from inside its surface, as Cycles' vertex bake does, rather
-        # than seeing the adjoining wall edge-on
-        x = np.einsum("kc,kcx->kx", bary, H.tri[root])
-        x += INSET * (H.centre[e] - x)
         pt_idx, el_idx = [], []
         cur, who = e, np.arange(k)
         while len(cur):

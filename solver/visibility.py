@@ -84,8 +84,8 @@ class Occluders:
 
     def _to_unit_t(self, p: np.ndarray) -> np.ndarray:
         """:meth:`_to_unit` of points (N,3), component-major (3,N)."""
-        u = np.ascontiguousarray(p.T)
-        u -= self.centre[:, None]
+        # a new array (p.T of one row would be p's own memory, shifted in place)
+        u = np.subtract(p.T, self.centre[:, None], order="C")
         u *= self.scale
         return u
 

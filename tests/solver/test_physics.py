@@ -263,3 +263,16 @@ def test_a_rotated_box_sides_corners_on_a_sunlit_floor(angle):
     F = np.array([point_to_polygon(p + (0, 0, 1e-7), n, front) for p in P[foot]])
     want = S * (-d @ n + rho * -d[2] * F) / np.pi
     np.testing.assert_allclose(got[foot], want, rtol=0.03)
+
+
+def test_a_shadow_ray_query_leaves_its_points_as_they_were():
+    """Occluders work in a shifted, scaled frame; a query of one segment (whose transposed
+    (3, 1) view is contiguous) shifted the caller's own point array in place."""
+    occ = Occluders(np.array([[(-5, -5, 1), (5, -5, 1), (0, 5, 1)]], float))
+    for n in (1, 2):
+        a = np.tile([0.0, 0.0, 0.0], (n, 1))
+        b = np.tile([0.0, 0.0, 2.0], (n, 1))
+        a0, b0 = a.copy(), b.copy()
+        assert (occ.segments_visible(a, b, np.tile([0, 0, 1.0], (n, 1))) == 0).all()
+        np.testing.assert_array_equal(a, a0)
+        np.testing.assert_array_equal(b, b0)
