@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from .form_factors import point_to_clipped_triangle, point_to_triangle_bound
-from .geometry import barycentric, child_bary, points_at, sample_bary, sample_in_front
+from .geometry import child_bary, points_at, sample_bary, sample_in_front, triangle_bary
 from .hierarchy import Hierarchy
 from .lights import shadowed_irradiance
 from .parallel import batch_rng, keyed_uniform, ordered_map
@@ -120,8 +120,7 @@ class FinalGather:
             pp, q, fv, y = (np.concatenate(a) for a in zip(*close))
             if len(pp):
                 r = H.root[q]
-                E = self.irradiance(r, barycentric(y, *H.tri[r].transpose(1, 0, 2)),
-                                    near=False)
+                E = self.irradiance(r, triangle_bary(y, H.tri[r]), near=False)
                 B = H.rho[q] * E + H.Be[q]
                 for ch in range(3):
                     out[:, ch] += np.bincount(pp, fv * B[:, ch], minlength=len(root))
@@ -151,7 +150,7 @@ class FinalGather:
         if len(i) == 0:
             return hit, np.zeros((0, 3))
         y = x[i] - h[i, None] * nq[i]
-        b = barycentric(y, *H.tri[q[i]].transpose(1, 0, 2))
+        b = triangle_bary(y, H.tri[q[i]])
         inside = b.min(1) >= 0.0
         i, y = i[inside], y[inside]
         hit[:] = False

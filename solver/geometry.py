@@ -180,6 +180,12 @@ def barycentric(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> n
     return np.stack([1.0 - v - w, v, w], -1)
 
 
+def triangle_bary(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """(k,3) barycentric coordinates of points p (k,3) in triangles tri (k,3,3)
+    (:func:`barycentric`, one triangle per point)."""
+    return barycentric(p, tri[:, 0], tri[:, 1], tri[:, 2])
+
+
 def point_keys(region: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Exact identity of points (k,3) within regions (k,): a void view of their bytes, for
     np.unique (a corner shared by several triangles of one region is one point)."""

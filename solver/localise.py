@@ -110,7 +110,7 @@ from .cluster import environment_mask, overlap_pairs
 from .detach import detach as cut
 from .errors import Cancelled, SolverError
 from .footprint import footprint_on_plane, light_vertices
-from .geometry import box_distance, normals_areas, radii, subdivide
+from .geometry import box_distance, normals_areas, radii, subdivide, triangle_bary
 from . import lod
 from .lights import intensity, radiance, shape_area, sun_irradiance
 from .scene import CLUSTER, ENVIRONMENT, SUN, Lights, SolverScene
@@ -119,7 +119,7 @@ from .parallel import CAN_FORK, as_worker, forked_map, in_worker
 from .final_gather import FinalGather
 from .form_factors import point_to_clipped_triangle
 from .hierarchy import Hierarchy
-from .solve import (Reference, _bary3, _locate_csr, check_scene, level_occluders,
+from .solve import (Reference, _locate_csr, check_scene, level_occluders,
                     scene_reference, solve)
 from .surfaces import _locate_corners, _row_ids, connected_components, find_regions
 from .visibility import Occluders
@@ -1289,7 +1289,7 @@ def _locate_in_roots(sol, s_row: np.ndarray, x: np.ndarray) -> tuple[np.ndarray,
     best_b = np.full((len(x), 3), np.nan)
     best_s = np.full(len(x), -np.inf)
     for j in range(3):
-        bb = _bary3(x, H.tri[cand[:, j]])
+        bb = triangle_bary(x, H.tri[cand[:, j]])
         sc = bb.min(1)
         better = sc > best_s
         best_s[better], best_r[better], best_b[better] = sc[better], cand[better, j], bb[better]

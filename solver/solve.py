@@ -19,7 +19,7 @@ import numpy as np
 
 from .errors import SolverError
 from .final_gather import FinalGather
-from .geometry import barycentric, normals_areas, point_keys, points_at, sample_bary
+from .geometry import normals_areas, point_keys, points_at, sample_bary, triangle_bary
 from .gather import solve_system
 from .hierarchy import Hierarchy
 from .lights import area_emitters, power
@@ -175,7 +175,7 @@ class Solution:
         best_s = np.full(len(t), -np.inf)
         for j in range(3):
             r = cand[:, j]
-            bb = _bary3(pts, H.tri[r])
+            bb = triangle_bary(pts, H.tri[r])
             s = bb.min(1)
             better = s > best_s
             best_s[better], best_r[better], best_b[better] = s[better], r[better], bb[better]
@@ -192,10 +192,6 @@ class Solution:
         best_b /= best_b.sum(1, keepdims=True)
         out[ok] = self._convert(best_r, self.irradiance(best_r, best_b), output)
         return out
-
-
-def _bary3(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    return barycentric(p, tri[:, 0], tri[:, 1], tri[:, 2])
 
 
 def _locate_any(pts, root_tri, candidates):
@@ -227,7 +223,7 @@ def _locate_csr(pts, root_tri, flat, start, count):
         who = np.repeat(np.arange(i0, i1), c)
         off = np.arange(int(c.sum())) - np.repeat(np.cumsum(c) - c, c)
         cand = flat[np.repeat(start[i0:i1], c) + off]
-        b = _bary3(pts[who], root_tri[cand])
+        b = triangle_bary(pts[who], root_tri[cand])
         s = np.nan_to_num(b.min(1), nan=-np.inf)
         seg = np.r_[0, np.cumsum(c)[:-1]]
         best = np.maximum.reduceat(s, seg)
@@ -344,7 +340,7 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     x = x[owner]
     root = H.root[leaves][owner]
     t = H.tri[root]
-    bary = barycentric(x, t[:, 0], t[:, 1], t[:, 2])
+    bary = triangle_bary(x, t)
     parts = []
     # A leaf's shadow rays to emitters start all over it (spread): it radiates its mean
     # direct light, not its centre's (a wheel facet at the minimum area across its caster
