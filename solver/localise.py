@@ -45,18 +45,21 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
      :data:`FIXED_EMITTERS` elements, fine near the cluster and coarse far from it, each a
      triangle emitting its B / pi from the front) — the light the thesis's detached
      clusters lost;
-   - a **shell proxy** of every cluster: the 12 triangles of its box (grown by
-     :data:`PROXY_GROWTH`), each face emitting, Lambertian, the part of the light the
-     cluster's surfaces send out of the box through it (their outgoing flux less what the
-     cluster and its pieces receive back from them, split over the faces by projected
-     area);
+   - every cluster's solved radiosity as **surface emitters** for the environment: a
+     coarse cut through its objects' hierarchy, each element emitting its B / pi from
+     the front where it is -- a box's top towards the ceiling from the top's own height
+     --, the objects' triangles occluding (:func:`_surface_emitters`); a round takes the
+     :data:`SURFACE_EMITTERS` most powerful of a cluster's, and the rest (a nested
+     level's many small roots) as a **shell proxy**, its box's faces emitting the rest's
+     escaping light (:func:`_outgoing`);
    - **coupling rounds** (block Jacobi): radiosity being linear in the emission, the
-     environment's answer to the proxies is a separate, dim solve with the proxies as its
-     only sources, added to the first; its light and the *other* clusters' proxies, as
-     fixed emitters, light each cluster again (a dim solve without the lights) -- the
-     light one cluster sends another directly, not only by way of the environment (two
-     boxes facing each other had lost 10 % of their light) --, whose new escaping light
-     makes the next proxies — until a round carries less than :data:`COUPLING_TOL` of the
+     environment's answer to the surface emitters is a separate, dim solve with them as
+     its only sources, added to the first; its light and the *other* clusters' surface
+     emitters, as fixed emitters, light each cluster again (a dim solve without the
+     lights) -- the light one cluster sends another directly, not only by way of the
+     environment (two boxes facing each other had lost 10 % of their light) --, whose
+     new light makes the next surface emitters — until a round carries less than
+     :data:`COUPLING_TOL` of the
      reflected light, or :data:`COUPLING_ROUNDS`. A round's dim solve is refined for its
      receivers' whole light, what the solves before it gave them (:func:`_lit`,
      :func:`solver.solve.solve`'s ``lit``), not as if its own dim light were all. A
@@ -74,7 +77,7 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
    each part gets the accuracy it would get in one solve.
 6. **reintegrate** — each input corner takes its value from the sub-solve that owns it:
    members from their cluster's, environment corners from the environment's (plus the
-   proxies' correction), or, on a cut region, from the piece that contains the corner.
+   coupling rounds'), or, on a cut region, from the piece that contains the corner.
    Values come from the final gather at the corner itself, so no element boundary or
    T-vertex shows; along a footprint's edge the two sides differ only by the cluster's
    bounced light (the footprint is where its shadow ends).
@@ -91,7 +94,7 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
 Layout: every stage works on a :class:`~solver.scene.SolverScene` (triangles and their
 attributes as arrays, see :mod:`solver.scene`) and index arrays into it; a sub-scene is a
 ``SolverScene`` assembled by :func:`_assemble` from row selections of its parent plus new
-triangles (fixed emitters, proxies). Fixed emitters are triangles with emission, no
+triangles (fixed emitters). Fixed emitters are triangles with emission, no
 reflectance, not baked and not occluding (:meth:`~solver.scene.SolverScene.fixed_emitters`;
 the surface they stand for occludes through its own occluder copy).
 """
@@ -126,7 +129,8 @@ from .visibility import Occluders
 
 FIXED_EMITTERS = 1024    # at most this many fixed emitters stand for a solved environment
 FIXED_EMITTER_ANGLE = 1.0   # ... each at most this size for its distance from the cluster
-PROXY_GROWTH = 1e-2      # proxy boxes are grown by this fraction of their diagonal
+SURFACE_EMITTERS = 64    # at most this many stand for a cluster's light where they are ...
+PROXY_GROWTH = 1e-2      # ... the rest by its box, grown by this fraction of its diagonal
 REST_TOL = 0.02          # an object rests on another within this fraction of the lower's height
 COUPLING_ROUNDS = 4      # at most this many environment <-> cluster exchanges after the first
 COUPLING_TOL = 0.005     # ... stopping when one carries less than this of the reflected light
@@ -397,7 +401,6 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
 
 # ---------------------------------------------------------------------------- solving
 
-_AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 
 
 @dataclass
@@ -429,13 +432,16 @@ class _Context:
 class _Result:
     """What a (sub-)solve hands back for its scene: irradiance ``H`` (n,3,3) at the corners
     of the triangles it owns (zero elsewhere), ``evaluate(rows (k,), bary (k,3)) -> (k,3)``
-    irradiance at points of them, its flux (over what it owns), ``escape`` (6,3) the flux
-    its objects send out of their box by face, and its report ``node``."""
+    irradiance at points of them, its flux (over what it owns), ``escape`` (3,) the flux
+    its objects send away from themselves, ``emitters`` (tri (m,3,3), L (m,3)) that light
+    as fixed emitters on their own surfaces (:func:`_surface_emitters`), and its report
+    ``node``."""
 
     H: np.ndarray
     evaluate: object
     flux: dict
     escape: np.ndarray
+    emitters: tuple
     node: dict
     fixed: object = None   # keep_rows (n,) bool -> its light as fixed emitters (plain solves)
     solution: object = None  # the plain solve's solver.solve.Solution
@@ -462,8 +468,15 @@ def _add(a: _Result, b: _Result, rows: int | None = None) -> _Result:
     H[:n] += b.H[:n]
     return _Result(H=H,
                    evaluate=_Sum(a.evaluate, b.evaluate),
-                   flux=_sum_flux(a.flux, b.flux), escape=a.escape + b.escape, node=a.node,
-                   fixed=a.fixed)
+                   flux=_sum_flux(a.flux, b.flux), escape=a.escape + b.escape,
+                   emitters=_join(a.emitters, b.emitters), node=a.node, fixed=a.fixed)
+
+
+def _join(*emitters) -> tuple[np.ndarray, np.ndarray]:
+    """Fixed emitters (tri, L) of several parts as one: radiosity is linear in the
+    emission, so a part and a coupling round's answer on the same surface simply add."""
+    return (np.concatenate([t for t, _ in emitters] + [np.zeros((0, 3, 3))]),
+            np.concatenate([L for _, L in emitters] + [np.zeros((0, 3))]))
 
 
 def _sum_flux(*fs) -> dict:
@@ -475,7 +488,7 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
            name: str, corners: np.ndarray | None = None, head: int | None = None,
            lit: np.ndarray | None = None, occluders=None) -> _Result:
     """One hierarchical solve; ``own`` (n,) the rows whose corners and flux it reports,
-    ``objects`` the rows whose escaping light it measures (for a shell proxy);
+    ``objects`` the rows whose light it hands on (``escape``, ``emitters``);
     ``corners`` the rows whose corners are gathered into ``H`` (default ``own``; a LOD
     stand-in's changed faces are not: its members are gathered at their own points; nor
     are footprint pieces, whose corners no caller reads: their rows of ``H`` hold their
@@ -490,7 +503,7 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
     recv = _receiver(scene)
     if not recv.any():
         return _Result(H=np.zeros((n, 3, 3)), evaluate=_dark, flux=_sum_flux(),
-                       escape=np.zeros((6, 3)),
+                       escape=np.zeros(3), emitters=_join(),
                        node=dict(name=name, kind="solve", surfaces=0, seconds=0.0),
                        fixed=_no_fixed)
     sol = solve(scene, ctx.settings, cancel=ctx.cancelled.is_set, reference=ctx.ref,
@@ -506,7 +519,8 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
     if len(rest):
         H[rest] = sol.root_irradiance()[sol.corner_root[rest]]
     flux = sol.flux(own) if own.any() else _sum_flux()
-    esc = _escape(sol, objects) if objects.any() else np.zeros((6, 3))
+    esc = _escape(sol, objects) if objects.any() else np.zeros(3)
+    emit = _surface_emitters(sol, objects) if objects.any() else _join()
     rep = sol.report
     if head is not None and head < n:
         H, sol = H[:head], sol.head(head)
@@ -517,8 +531,9 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
                 counts={k: rep["counts"][k] for k in ("roots", "elements", "links", "rays",
                                                     "iterations", "residual")},
                 capped=bool(rep["counts"].get("refinement_capped", False)))
-    return _Result(H=H, evaluate=_SolutionIrradiance(sol), flux=flux, escape=esc, node=node,
-                   fixed=partial(_fixed_emitters, sol), solution=sol)
+    return _Result(H=H, evaluate=_SolutionIrradiance(sol), flux=flux, escape=esc,
+                   emitters=emit, node=node, fixed=partial(_fixed_emitters, sol),
+                   solution=sol)
 
 
 # A result's ``evaluate`` and ``fixed`` are picklable callables, not closures: a cluster
@@ -552,9 +567,9 @@ class _Sum:
 
 
 def _escape(sol, objects: np.ndarray) -> np.ndarray:
-    """(6,3) flux that the ``objects`` rows send away from themselves — their outgoing
-    flux (leaves' B A) less what they receive back from each other through the links —
-    split over the 6 axis directions by projected area. Light they send to the
+    """(3,) flux that the ``objects`` rows send away from themselves — their outgoing
+    flux (leaves' B A) less what they receive back from each other through the links:
+    what a coupling round carries out of their cluster. Light they send to the
     environment's pieces under them counts as sent out: the environment's coupling solve
     carries its bounce (those pieces are receivers there)."""
     Hh = sol.hierarchy
@@ -571,11 +586,58 @@ def _escape(sol, objects: np.ndarray) -> np.ndarray:
     m = obj_root[Hh.root[lk.src]] & rcv_root[Hh.root[lk.recv]]
     back = ((Hh.area[lk.recv[m]] * lk.F[m] / Hh.exposure[lk.src[m]])[:, None]
             * Hh.B[lk.src[m]]).sum(0)
-    esc = np.maximum(BA.sum(0) - back, 0.0)
-    w = (BA.max(1)[:, None] * np.maximum(0.0, Hh.normal[leaves] @ _AXES.T)).sum(0)
-    if w.sum() <= 0:
-        return np.zeros((6, 3))
-    return (w / w.sum())[:, None] * esc[None]
+    return np.maximum(BA.sum(0) - back, 0.0)
+
+
+def _surface_emitters(sol, objects: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The solved radiosity of the ``objects`` rows as fixed emitters on their own
+    surfaces, for the environment's coupling solve: a cut through their hierarchy of at
+    most :data:`SURFACE_EMITTERS` elements (their roots, then the largest split first),
+    each emitting its mean radiosity (:func:`_fixed_emitters`). The objects' triangles
+    are occluders there, so what they would send each other is blocked, not received.
+    A shell proxy -- the objects' box, each face emitting what leaves through it --
+    put the light in the wrong place: in a Cornell box (one cluster, the two boxes,
+    whose light is half the ceiling's) the ceiling took 20 % less of the boxes' light
+    than in the one-solve bake, 10-18 % less light in all; from their own surfaces, 1 %
+    less."""
+    rows = np.flatnonzero(objects)
+    tri = sol.scene.triangles[rows]
+    lo, hi = tri.min(axis=(0, 1)), tri.max(axis=(0, 1))
+    return _fixed_emitters(sol, objects, lo, hi, SURFACE_EMITTERS)
+
+
+def _outgoing(emitters: tuple, escape: np.ndarray, lo: np.ndarray, hi: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """A cluster's light for a coupling round as fixed emitters (tri (m,3,3), L (m,3)):
+    its :data:`SURFACE_EMITTERS` most powerful surface emitters where they are, and the
+    rest -- a nested level's many small roots: a chair's parts, a plant's leaves -- as a
+    shell proxy of its box [lo, hi] (grown by :data:`PROXY_GROWTH`), each face emitting,
+    Lambertian, the rest's power that faces its way (by the emitters' normals), times
+    the part of the cluster's light that escapes it (``escape`` (3,)): the proxy's light
+    is not occluded by the cluster, as the surface emitters' is. On a 4-office floor at
+    depth 1 the clusters have 500-2,000 surface emitters each, the 64 most powerful 62-88 %
+    of their power; with all of them as they are, the first round's cluster solves took
+    6.2 s instead of 1.8 s, the bake 16.9 s instead of 12.8 s."""
+    tri, L = emitters
+    if len(tri) <= SURFACE_EMITTERS:
+        return tri, L
+    normal, area = normals_areas(tri)
+    power = np.pi * L * area[:, None]
+    order = np.argsort(-power.max(1), kind="stable")
+    keep, rest = order[:SURFACE_EMITTERS], order[SURFACE_EMITTERS:]
+    total = power.sum(0)
+    share = np.divide(escape, total, out=np.zeros(3), where=total > 0).clip(0.0, 1.0)
+    w = np.maximum(0.0, normal[rest] @ _AXES.T)                      # (r,6)
+    w /= np.maximum(w.sum(1, keepdims=True), 1e-300)
+    g = PROXY_GROWTH * np.linalg.norm(hi - lo)
+    lo, hi = lo - g, hi + g
+    e = hi - lo
+    face_area = np.array([e[1] * e[2]] * 2 + [e[0] * e[2]] * 2 + [e[0] * e[1]] * 2)
+    face_L = (w.T @ power[rest]) * share / (np.pi * face_area[:, None])  # (6,3)
+    return _join((tri[keep], L[keep]), (_box_triangles(lo, hi), np.repeat(face_L, 2, 0)))
+
+
+_AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 
 
 def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -599,15 +661,6 @@ _FACE_SIGN = np.tile([1, 1, -1, -1], 3)                 # (12,): ... and which w
 _FACE_SPAN = np.repeat([[1, 2], [0, 2], [0, 1]], 4, 0)  # (12,2): the axes it spans
 _FACES = np.arange(12)
 _UNIT_PLANE = _UNIT_BOX[_FACES, 0, _FACE_AXIS]          # (12,): where its plane cuts its axis
-
-
-def _proxy(lo, hi, escape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Shell proxy of a cluster: its grown box's 12 triangles and their emitted radiance."""
-    g = PROXY_GROWTH * np.linalg.norm(hi - lo)
-    lo, hi = lo - g, hi + g
-    e = hi - lo
-    face_area = np.array([e[1] * e[2]] * 2 + [e[0] * e[2]] * 2 + [e[0] * e[1]] * 2)
-    return _box_triangles(lo, hi), np.repeat(escape / (np.pi * face_area[:, None]), 2, 0)
 
 
 def _radius_and_distance(tri: np.ndarray, c: np.ndarray, box_min: np.ndarray,
@@ -697,13 +750,13 @@ def relevant_emitters(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray,
     return tri[keep], L[keep], b[keep]
 
 
-def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np.ndarray,
+                    cap: int = FIXED_EMITTERS) -> tuple[np.ndarray, np.ndarray]:
     """The solved radiosity of a (sub-)environment as emitting triangles, for the cluster
     in the box [box_min, box_max]: a cut through its hierarchy on the roots of
     ``keep_rows``, top down, an element split into its children while its size (the
     radius of its corners about its centre) exceeds :data:`FIXED_EMITTER_ANGLE` times its
-    centre's distance from the box, to :data:`FIXED_EMITTERS` elements at most; each
+    centre's distance from the box, to ``cap`` elements at most (the roots at least); each
     element with L = B / (pi e), its mean radiosity over its exposed part (B includes
     emission). Elements near the cluster are then fine (the floor in the cluster's own
     penumbra beside its footprint), far ones coarse. A cut by count alone (the deepest
@@ -731,9 +784,9 @@ def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np
         c = Hh.centre[sel]
         size, dist = _radius_and_distance(Hh.tri[sel], c, box_min, box_max)
         split = (Hh.first_child[sel] >= 0) & (size > FIXED_EMITTER_ANGLE * dist)
-        if count + 3 * int(split.sum()) > FIXED_EMITTERS:   # the nearest first, to the cap
+        if count + 3 * int(split.sum()) > cap:   # the nearest first, to the cap
             order = np.argsort(dist[split] - size[split], kind="stable")
-            room = max(0, (FIXED_EMITTERS - count) // 3)
+            room = max(0, (cap - count) // 3)
             part = np.flatnonzero(split)[order[room:]]
             split[part] = False
         done.append(sel[~split])
@@ -910,8 +963,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
         sub_own = np.zeros(sub.n_triangles, bool)
         sub_own[:nm + nk] = True
         sub_own &= _receiver(sub)
-        # objects (not environment) whose light a proxy carries out: the members, and in
-        # a nested level the pieces of its supports too
+        # objects (not environment) whose light the surface emitters carry out: the
+        # members, and in a nested level the pieces of its supports too
         sub_obj = sub_own & (sub.role != ENVIRONMENT)
         return sub, sub_own, sub_obj, nm
 
@@ -998,8 +1051,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     results = _map(ctx, run, jobs, [int(j[3].sum()) for j in jobs])
 
     # 3. coupling rounds (block Jacobi; radiosity is linear in the emission, so each round
-    # is a dim solve with only the previous round's light as its sources): shell proxies
-    # carry the clusters' new light into the environment, whose new light lights the
+    # is a dim solve with only the previous round's light as its sources): surface
+    # emitters carry the clusters' new light into the environment, whose new light lights the
     # clusters again, until a round carries less than COUPLING_TOL of the reflected light
     rounds = []
     env_total = res_env
@@ -1008,12 +1061,13 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                               ["reflected"].max()), 1e-300)
         new = list(enumerate(results))      # (cluster, its last round's result)
         for rnd in range(COUPLING_ROUNDS):
-            pf = sum((r.escape.sum(0) for _, r in new), np.zeros(3))
+            pf = sum((r.escape for _, r in new), np.zeros(3))
             if pf.max() <= COUPLING_TOL * reflected:
                 break
-            proxies = [_proxy(sp.box_min[k], sp.box_max[k], r.escape) for k, r in new]
-            owner = np.repeat([k for k, _ in new], [len(t) for t, _ in proxies])
-            p_tri, p_L = (np.concatenate(a) for a in zip(*proxies))
+            outgoing = [_outgoing(r.emitters, r.escape, sp.box_min[k], sp.box_max[k])
+                        for k, r in new]
+            owner = np.repeat([k for k, _ in new], [len(t) for t, _ in outgoing])
+            p_tri, p_L = _join(*outgoing)
             base = _take(env_scene, np.arange(ne), emission=0.0)
             d_scene, _ = _assemble([base, _new(p_tri, p_L, -1)], Lights.empty())
             d_own = np.zeros(d_scene.n_triangles, bool)
@@ -1025,16 +1079,17 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                            lit=_lit(env_total.H[:n_p], d_scene.n_triangles),
                            occluders=occluders)
             env_total = _add(env_total, d_env, ne)
-            rounds.append(dict(proxy_W=pf.tolist(), environment=d_env.node))
+            rounds.append(dict(escaped_W=pf.tolist(), emitters=len(p_tri),
+                               environment=d_env.node))
             if rnd == COUPLING_ROUNDS - 1:
                 break
             # each cluster is lit again by the environment's answer and, directly, by the
-            # other clusters' proxies: light one cluster sends another (offices side by
+            # other clusters' surface emitters: light one cluster sends another (offices side by
             # side, each pair under the merge threshold) reaches it in this round rather
             # than only by way of the environment
             # Of these fixed emitters each cluster keeps those that bring it light, by the
             # rule lazy linking applies to every source (relevant_emitters, at link_eps):
-            # a far office's proxy or floor costs its links to every root of the cluster
+            # a far office's emitters or floor cost its links to every root of the cluster
             # for next to nothing (a 16-office floor's round: 759k links in 21 s of
             # solves, 14 of 16 offices solved again; this way 13.9 s)
             fixed, bound, offered = [], np.zeros(c), 0
@@ -1106,7 +1161,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                                lights=int(sp.lights[:, k].sum()),
                                lights_left_out_W=float(sp.received[k] - _kept_light(sp, k)),
                                exchanged_W=float(sp.exchanged[k]),
-                               escaped_W=r.escape.sum(0).tolist(),
+                               escaped_W=r.escape.tolist(),
                                box=[sp.box_min[k].tolist(), sp.box_max[k].tolist()],
                                footprints=len(sp.footprints[k]),
                                neighbours=sp.neighbours[k],
@@ -1119,7 +1174,9 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                            where=where[:head], region_of=region_of[:head],
                            tri=scene.triangles[:head])
     return _Result(H=H, evaluate=evaluate, flux=flux,
-                   escape=res_env.escape + sum(r.escape for r in results), node=node)
+                   escape=env_total.escape + sum(r.escape for r in results),
+                   emitters=_join(env_total.emitters, *[r.emitters for r in results]),
+                   node=node)
 
 
 @dataclass
@@ -1196,7 +1253,8 @@ def _on_full_mesh(r: _Result, si, occluder: np.ndarray, ctx: _Context) -> _Resul
     ev = _FullMeshIrradiance(result=r, standin=si, full=full, settings=ctx.settings)
     H = ev(np.repeat(np.arange(n), 3), np.tile(np.eye(3), (n, 1)),
            si.corner_projection).reshape(n, 3, 3)
-    return _Result(H=H, evaluate=ev, flux=r.flux, escape=r.escape, node=r.node, fixed=r.fixed)
+    return _Result(H=H, evaluate=ev, flux=r.flux, escape=r.escape, emitters=r.emitters,
+                   node=r.node, fixed=r.fixed)
 
 
 @dataclass

@@ -166,8 +166,9 @@ class SolverScene:
 
     def fixed_emitters(self) -> np.ndarray:
         """(n,) bool: light that is not geometry -- rows that emit, and neither reflect,
-        nor block light, nor are baked (a localised sub-scene's fixed emitters and shell
-        proxies, :mod:`solver.localise`)."""
+        nor block light, nor are baked (a localised sub-scene's fixed emitters: the
+        environment's light in a cluster's solve, a cluster's in the environment's,
+        :mod:`solver.localise`)."""
         return (~self.occluder & ~self.baked & (self.rho.max(1) == 0)
                 & (self.emission.max(1) > 0))
 

@@ -35,8 +35,8 @@ Thresholds are relative so that they mean the same at every scene scale:
   room balances exactly) at the cost of about one final gather per leaf, without new
   shadow rays where a link's own rays were unanimous. False: the thesis's solve.
 - ``coupling``: keep the light a detached cluster exchanges with its environment (the
-  environment's radiosity lights the cluster, a shell proxy returns the cluster's light);
-  False is the thesis's method, for comparison.
+  environment's radiosity lights the cluster, and its surfaces' radiosity, as emitters,
+  the environment); False is the thesis's method, for comparison.
 - ``use_lod``: illumination-guided level of detail (:mod:`solver.lod`): a localised bake
   solves each dim (or unresolvably fine) cluster on a simplified stand-in and maps the
   solution back onto the full-resolution mesh. The HIERARCHICAL method ignores it (its

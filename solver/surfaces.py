@@ -149,6 +149,11 @@ def find_regions(triangles: np.ndarray, group: np.ndarray) -> Regions:
     ta, tb = tri_of[pair], tri_of[pair + 1]
     ga, gb = good[ta], good[tb]
     same = (group[ga] == group[gb]) & ((normal[ga] * normal[gb]).sum(1) > COPLANAR_COS)
+    # ... by two triangles on either side of it: facing the same way, they run along it
+    # in opposite directions. Two on the same side (a duplicated face) overlap: joined,
+    # their region had no boundary to triangulate
+    forward = (e0 < e1)[order]
+    same &= forward[pair] != forward[pair + 1]
     region_of_good = connected_components(len(good), ta[same], tb[same])
 
     # interior edges of a region: used twice within it; boundary = the others

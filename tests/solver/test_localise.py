@@ -178,12 +178,19 @@ def test_a_nested_levels_sub_solves_share_one_bvh(monkeypatch):
 
 def test_coupling_rounds_keep_a_closed_rooms_light():
     """A Cornell box (closed on five sides: the light goes back and forth between the
-    walls and the boxes): the coupled localised solve keeps the reflected light within
-    5 % of the hierarchical one; the thesis's uncoupled detachment loses over 20 %."""
+    walls and the boxes, whose light is half the ceiling's): the coupled localised solve
+    keeps the reflected light within 2 % of the hierarchical one (0.6 %), and the light
+    on every wall and box within 3 % (1.5 % at most); the thesis's uncoupled detachment
+    loses over 20 %. With a shell proxy of the boxes -- their box's faces emitting
+    their light -- instead of their own surfaces, 3.9 % of the reflected light was
+    lost, and the ceiling was 10-19 % darker."""
     from scenes.cornell import cornell_box
-    scene, _ = to_solver_scene(cornell_box(8))
+    from solver.geometry import normals_areas
+    desc = cornell_box(8)
+    scene, _ = to_solver_scene(desc)
     st = SolverSettings.preset("DRAFT", recursion_depth=0)
-    ref = solve(scene, st).flux()["reflected"].max()
+    hier = solve(scene, st)
+    ref = hier.flux()["reflected"].max()
     loc = solve_localised(scene, st)
     assert loc.report["counts"]["clusters"] == 1
     assert len(loc.report["hierarchy"]["coupling"]) >= 2
@@ -193,7 +200,13 @@ def test_coupling_rounds_keep_a_closed_rooms_light():
     bare = solve_localised(scene, SolverSettings.preset("DRAFT", recursion_depth=0,
                                                         coupling=False))
     uncoupled = bare.flux()["reflected"].max() / ref - 1
-    assert abs(coupled) < 0.05 and uncoupled < -0.2
+    assert abs(coupled) < 0.02 and uncoupled < -0.2
+    _, area = normals_areas(scene.triangles)
+    for i, ob in enumerate(desc.objects):     # a loop over the scene's 7 objects
+        rows = scene.object_id == i
+        light = [(s.corner_values()[rows].mean(1) * area[rows, None]).sum(0)
+                 for s in (hier, loc)]
+        assert np.abs(light[1] / light[0] - 1).max() < 0.03, ob.name
 
 
 def test_coupling_carries_the_light_one_cluster_sends_another():

@@ -113,6 +113,22 @@ def test_default_memory_budget_is_a_fraction_of_free_memory():
         SolverSettings(memory_budget_mb=0).validate()
 
 
+def test_a_duplicated_face_is_solved_like_its_copy():
+    """Coincident copies of faces (an artist's doubled faces): a quad apart from the
+    floor, a triangle, a quad of the floor. Two copies overlap, so they are not one
+    planar region (joined, a lone quad's or triangle's copies made a region without a
+    boundary to triangulate, and the solve failed), and under a sun every corner of
+    every copy is at E / pi = S / pi."""
+    floor = grid(4, (0, 0, 0), (1, 0, 0), (0, 1, 0))
+    quad = grid(1, (5, 0, 0), (1, 0, 0), (0, 1, 0))
+    tri = np.concatenate([floor, quad, quad, floor[[5, 21]],   # a quad apart, twice;
+                          quad[:1] + [0, 3, 0], quad[:1] + [0, 3, 0]])  # a triangle twice
+    S = 3.0
+    sun = Lights.from_list([dict(kind="SUN", direction=(0.0, 0.0, -1.0), energy=S)])
+    sol = solve(SolverScene.build(tri, rho=0.5, lights=sun), DRAFT)
+    np.testing.assert_allclose(sol.corner_values("IRRADIANCE"), S / np.pi, rtol=1e-9)
+
+
 def test_one_and_two_workers_give_identical_arrays():
     """With two workers the clusters are solved in forked processes (where the platform
     forks) and come back as their solutions: the corners and the values at arbitrary
