@@ -138,13 +138,12 @@ class RadiositySceneSettings(bpy.types.PropertyGroup):
         description="Solver method",
         items=[('LOCALISED', "Localised",
                 "Hierarchical radiosity with scene localisation: clusters of objects are "
-                "solved separately where their influence is local (experimental: loses "
-                "some interreflected light in closed rooms)"),
+                "solved separately, the light they exchange with the rest of the scene "
+                "kept; the bake time grows about linearly with the scene's size"),
                ('HIERARCHICAL', "Hierarchical",
-                "Plain hierarchical radiosity over the whole scene, no localisation")],
-        # Hierarchical until localisation meets its accuracy targets (issue 4: a closed
-        # room still loses ~11 % of its reflected light through the one-round coupling)
-        default='HIERARCHICAL')
+                "Plain hierarchical radiosity over the whole scene, no localisation (for "
+                "comparison; can be faster on a small scene of one group of objects)")],
+        default='LOCALISED')
     recursion_depth: IntProperty(
         name="Recursion Depth",
         description="How many levels of recursive localisation inside clusters",

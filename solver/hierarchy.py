@@ -137,10 +137,12 @@ class Hierarchy:
         radiosity is divided by (a wholly enclosed element has B = 0 anyway)."""
         return np.maximum(self.exposed_fraction(), self.MIN_EXPOSURE)
 
-    def exposed_B(self, rows: np.ndarray) -> np.ndarray:
-        """(k,3) what the exposed part of each element row radiates: B / exposure."""
+    def exposed_B(self, rows: np.ndarray, emitted: bool = True) -> np.ndarray:
+        """(k,3) what the exposed part of each element row radiates: B / exposure;
+        ``emitted`` False: its reflected light only, (B - Be) / exposure."""
         e = np.maximum(self.exposed_fraction(rows), self.MIN_EXPOSURE)
-        return self.B[rows] / e[:, None]
+        B = self.B[rows] if emitted else self.B[rows] - self.Be[rows]
+        return B / e[:, None]
 
     def probe_exposure(self, rows: np.ndarray, occ, rng: np.random.Generator) -> None:
         """Estimate the exposure of the element rows not probed yet: :data:`PROBE_RAYS`

@@ -124,7 +124,8 @@ from .form_factors import point_to_clipped_triangle
 from .hierarchy import Hierarchy
 from .solve import (Reference, _locate_csr, check_scene, level_occluders,
                     scene_reference, solve)
-from .surfaces import _locate_corners, _row_ids, connected_components, find_regions
+from .surfaces import (COPLANAR_COS, _locate_corners, _row_ids, connected_components,
+                       find_regions, is_degenerate)
 from .visibility import Occluders
 
 FIXED_EMITTERS = 1024    # at most this many fixed emitters stand for a solved environment
@@ -157,10 +158,19 @@ def _rows(cols: dict, rows: np.ndarray, **override) -> dict:
     return out
 
 
-def _as_occluder(cols: dict) -> dict:
-    """Occluder-only copies: block light, receive and emit nothing."""
+def _as_occluder(cols: dict, emit: bool = False) -> dict:
+    """Occluder-only copies: block light, receive nothing, and emit nothing unless
+    ``emit`` (then their own emission, as the mesh emitters they are)."""
     keep = np.flatnonzero(cols["occluder"])
-    return _rows(cols, keep, rho=0.0, emission=0.0, baked=False, role=ENVIRONMENT)
+    off = {} if emit else dict(emission=0.0)
+    return _rows(cols, keep, rho=0.0, baked=False, role=ENVIRONMENT, **off)
+
+
+def _as_emitter(cols: dict) -> dict:
+    """Emitting-only copies (a mesh's emission, one- or two-sided): emit, block and
+    receive nothing -- fixed emitters whose geometry occludes through other rows."""
+    return _rows(cols, np.arange(len(cols["rho"])), rho=0.0, baked=False, occluder=False,
+                 role=ENVIRONMENT)
 
 
 def _new(tri: np.ndarray, emission: np.ndarray, object_id: int) -> dict:
@@ -567,11 +577,12 @@ class _Sum:
 
 
 def _escape(sol, objects: np.ndarray) -> np.ndarray:
-    """(3,) flux that the ``objects`` rows send away from themselves — their outgoing
-    flux (leaves' B A) less what they receive back from each other through the links:
-    what a coupling round carries out of their cluster. Light they send to the
-    environment's pieces under them counts as sent out: the environment's coupling solve
-    carries its bounce (those pieces are receivers there)."""
+    """(3,) reflected flux that the ``objects`` rows send away from themselves — their
+    reflected outgoing flux (leaves' (B - Be) A) less what of it they receive back from
+    each other through the links: what a coupling round carries out of their cluster
+    (their emission is in the environment's own solve, where they emit). Light they send
+    to the environment's pieces under them counts as sent out: the environment's
+    coupling solve carries its bounce (those pieces are receivers there)."""
     Hh = sol.hierarchy
     src_row = sol.root_source
     obj_root = np.zeros(len(src_row), bool)
@@ -581,11 +592,12 @@ def _escape(sol, objects: np.ndarray) -> np.ndarray:
     rcv_root[ok] = objects[src_row[ok]]
     leaves = Hh.leaves
     leaves = leaves[obj_root[Hh.root[leaves]]]
-    BA = Hh.B[leaves] * Hh.area[leaves][:, None]
+    Br = Hh.B - Hh.Be
+    BA = Br[leaves] * Hh.area[leaves][:, None]
     lk = sol.links
     m = obj_root[Hh.root[lk.src]] & rcv_root[Hh.root[lk.recv]]
     back = ((Hh.area[lk.recv[m]] * lk.F[m] / Hh.exposure[lk.src[m]])[:, None]
-            * Hh.B[lk.src[m]]).sum(0)
+            * Br[lk.src[m]]).sum(0)
     return np.maximum(BA.sum(0) - back, 0.0)
 
 
@@ -593,7 +605,8 @@ def _surface_emitters(sol, objects: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     """The solved radiosity of the ``objects`` rows as fixed emitters on their own
     surfaces, for the environment's coupling solve: a cut through their hierarchy of at
     most :data:`SURFACE_EMITTERS` elements (their roots, then the largest split first),
-    each emitting its mean radiosity (:func:`_fixed_emitters`). The objects' triangles
+    each emitting its mean reflected radiosity (:func:`_fixed_emitters`; a mesh
+    emitter's own light is in the environment's first solve). The objects' triangles
     are occluders there, so what they would send each other is blocked, not received.
     A shell proxy -- the objects' box, each face emitting what leaves through it --
     put the light in the wrong place: in a Cornell box (one cluster, the two boxes,
@@ -603,7 +616,7 @@ def _surface_emitters(sol, objects: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     rows = np.flatnonzero(objects)
     tri = sol.scene.triangles[rows]
     lo, hi = tri.min(axis=(0, 1)), tri.max(axis=(0, 1))
-    return _fixed_emitters(sol, objects, lo, hi, SURFACE_EMITTERS)
+    return _fixed_emitters(sol, objects, lo, hi, SURFACE_EMITTERS, emitted=False)
 
 
 def _outgoing(emitters: tuple, escape: np.ndarray, lo: np.ndarray, hi: np.ndarray
@@ -750,15 +763,54 @@ def relevant_emitters(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray,
     return tri[keep], L[keep], b[keep]
 
 
+def _piece_planes(tri: np.ndarray) -> tuple:
+    """The planes of a cluster's footprint pieces tri (m,3,3) -- receivers of its solve
+    beside its members -- as (lo (q,3), hi (q,3), normal (q,3), offset (q,)): each
+    plane's pieces' box, its unit normal n and n.x on it."""
+    n, _ = normals_areas(tri)
+    c = tri.mean(1)
+    scale = max(float(np.ptp(tri.reshape(-1, 3), axis=0).max()), 1e-300)
+    d = np.einsum("mx,mx->m", n, c)
+    ids = _row_ids(np.round(n, 4), np.round(d / scale, 6))
+    q = int(ids.max()) + 1 if len(ids) else 0
+    lo = np.full((q, 3), np.inf)
+    hi = np.full((q, 3), -np.inf)
+    for a in range(3):
+        np.minimum.at(lo[:, a], ids, tri[:, :, a].min(1))
+        np.maximum.at(hi[:, a], ids, tri[:, :, a].max(1))
+    first = np.unique(ids, return_index=True)[1]
+    return lo, hi, n[first], d[first]
+
+
+def _receiver_distance(c: np.ndarray, normal: np.ndarray, box_min, box_max, planes
+                       ) -> np.ndarray:
+    """(m,) distances of element centres c (m,3) with unit normals (m,3) from what a
+    cluster's solve receives on: its members' box [box_min, box_max] and, unless they
+    lie in that plane (coplanar surfaces exchange no light), its pieces' planes' boxes
+    (:func:`_piece_planes`)."""
+    dist = box_distance(c, box_min, box_max)
+    if planes is None:
+        return dist
+    lo, hi, pn, off = planes
+    tol = 1e-6 * max(float(np.linalg.norm(box_max - box_min)), 1e-300)
+    for j in range(len(lo)):     # a loop over the pieces' few planes
+        inside = ((np.abs(c @ pn[j] - off[j]) <= tol + 1e-6 * np.abs(off[j]))
+                  & (normal @ pn[j] > COPLANAR_COS))
+        dist = np.where(inside, dist, np.minimum(dist, box_distance(c, lo[j], hi[j])))
+    return dist
+
+
 def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np.ndarray,
-                    cap: int = FIXED_EMITTERS) -> tuple[np.ndarray, np.ndarray]:
+                    cap: int = FIXED_EMITTERS, emitted: bool = True, planes=None
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """The solved radiosity of a (sub-)environment as emitting triangles, for the cluster
     in the box [box_min, box_max]: a cut through its hierarchy on the roots of
     ``keep_rows``, top down, an element split into its children while its size (the
     radius of its corners about its centre) exceeds :data:`FIXED_EMITTER_ANGLE` times its
-    centre's distance from the box, to ``cap`` elements at most (the roots at least); each
-    element with L = B / (pi e), its mean radiosity over its exposed part (B includes
-    emission). Elements near the cluster are then fine (the floor in the cluster's own
+    centre's distance from the box (or, given its footprint pieces' ``planes``, from what
+    it receives on: :func:`_receiver_distance`), to ``cap`` elements at most (the roots
+    at least); each element with L = B / (pi e), its mean radiosity over its exposed part
+    (B includes emission; ``emitted`` False: B - Be, its reflected light). Elements near the cluster are then fine (the floor in the cluster's own
     penumbra beside its footprint), far ones coarse. A cut by count alone (the deepest
     level with at most 32 elements) spread the bright floor's light over the dark floor
     beside the cluster: the chair's seat and back 2-3 % off the one-solve bake at
@@ -782,7 +834,8 @@ def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np
     count = len(sel)
     while len(sel):
         c = Hh.centre[sel]
-        size, dist = _radius_and_distance(Hh.tri[sel], c, box_min, box_max)
+        size = radii(Hh.tri[sel], c)
+        dist = _receiver_distance(c, Hh.normal[sel], box_min, box_max, planes)
         split = (Hh.first_child[sel] >= 0) & (size > FIXED_EMITTER_ANGLE * dist)
         if count + 3 * int(split.sum()) > cap:   # the nearest first, to the cap
             order = np.argsort(dist[split] - size[split], kind="stable")
@@ -794,7 +847,7 @@ def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np
         count += 3 * int(split.sum())
         sel = kids[on[kids]]
     e = np.concatenate(done) if done else sel
-    return Hh.tri[e], Hh.exposed_B(e) / np.pi
+    return Hh.tri[e], Hh.exposed_B(e, emitted) / np.pi
 
 
 def _supports(scene: SolverScene, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -919,9 +972,11 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     other_env = _take(scene, np.flatnonzero(env & ~recv))  # occluders, fixed emitters
     t_detach = time.perf_counter() - t1
 
-    # 1. the environment, with the clusters as occluders only
+    # 1. the environment, with the clusters as occluders only -- that emit, where they
+    # are mesh emitters: their direct light is the environment's, like the lights'
     env_scene, _ = _assemble([pieces, other_env,
-                              _as_occluder(_take(scene, np.flatnonzero(label >= 0)))],
+                              _as_occluder(_take(scene, np.flatnonzero(label >= 0)),
+                                           emit=True)],
                              scene.lights)
     ne = env_scene.n_triangles
     env_own = np.zeros(ne, bool)
@@ -943,11 +998,35 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     # what a cluster's solve receives on: its members and its footprint's pieces
     piece_min, piece_max = _boxes(pc.tri, pc.label, c)
     recv_min, recv_max = np.minimum(sp.box_min, piece_min), np.maximum(sp.box_max, piece_max)
+    # where its environment's light must be fine: near its members and near its pieces
+    # out of their own plane (a wall in a lamp's footprint, lit by the floor at its foot:
+    # with the members' box alone, the floor there was emitters 1.5 m wide, and the
+    # wall's lowest 30 cm 10-23 % too bright)
+    piece_planes = [_piece_planes(pc.tri[piece_of[k]]) if len(piece_of[k]) else None
+                    for k in range(c)]
+
+    emitting = (label >= 0) & (scene.emission.max(1) > 0)
+
+    def lamps(k):
+        """The other clusters' mesh emitters that light cluster k, by the rule of
+        :func:`relevant_lights` on their :func:`incident_bound` (both faces of a
+        two-sided one): a lamp in the next office, as the lights are."""
+        rows = np.flatnonzero(emitting & (label != k))
+        if not len(rows):
+            return rows
+        tri, L = scene.triangles[rows], scene.emission[rows]
+        b = incident_bound(tri, L, recv_min[k], recv_max[k], per_triangle=True)
+        two = scene.emission_two_sided[rows]
+        if two.any():
+            b[two] += incident_bound(tri[two][:, ::-1], L[two], recv_min[k], recv_max[k],
+                                     per_triangle=True)
+        return rows[relevant_lights(b.max(1)[:, None], ctx.settings.link_eps)[:, 0]]
 
     def cluster_scene(k, fixed, lights, dark):
         """Cluster k's sub-scene: members, its pieces, the rest of the environment and
-        its neighbours as occluders, inherited fixed emitters, the given fixed emitters;
-        ``dark``: every emission but the given fixed emitters' off (a coupling round)."""
+        its neighbours as occluders, inherited fixed emitters, the other clusters' mesh
+        emitters that light it, the given fixed emitters; ``dark``: every emission but
+        the given fixed emitters' off (a coupling round)."""
         near = np.flatnonzero(np.isin(label, sp.neighbours[k]))  # their shadows reach k's
         off = dict(emission=0.0) if dark else {}
         si = standins[k]
@@ -958,6 +1037,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                  _as_occluder(_rows(pieces, np.flatnonzero(pc.label != k))),
                  _rows(other_env, np.arange(len(other_env["rho"])), **off),
                  _as_occluder(_take(scene, near)), _new(fixed[0], fixed[1], -1)]
+        if not dark:
+            parts.append(_as_emitter(_take(scene, lamps(k))))
         sub, _ = _assemble(parts, lights)
         nm, nk = len(own["rho"]), len(piece_of[k])
         sub_own = np.zeros(sub.n_triangles, bool)
@@ -981,7 +1062,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                if ctx.settings.use_lod else None)
     jobs = []
     for k in range(c):
-        fixed = (res_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k])
+        fixed = (res_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k],
+                               planes=piece_planes[k])
                  if ctx.settings.coupling else no_light)
         sub, sub_own, sub_obj, nm = cluster_scene(k, fixed, scene.lights.take(sp.lights[:, k]), False)
         sub_env = cast = None
@@ -1094,7 +1176,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             # solves, 14 of 16 offices solved again; this way 13.9 s)
             fixed, bound, offered = [], np.zeros(c), 0
             for k in range(c):
-                t, L_ = d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k])
+                t, L_ = d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k],
+                                    planes=piece_planes[k])
                 t, L_ = np.concatenate([t, p_tri[owner != k]]), np.concatenate([L_, p_L[owner != k]])
                 offered += len(t)
                 t, L_, b = relevant_emitters(t, L_, recv_min[k], recv_max[k],
@@ -1468,8 +1551,10 @@ def solve_localised(scene: SolverScene, settings: SolverSettings | None = None,
             count(ch)
 
     count(res.node)
-    counts.update(input_triangles=scene.n_triangles, clusters=n_clusters, solves=solves,
-                  refinement_capped=bool(capped))
+    _, area = normals_areas(scene.triangles)
+    counts.update(input_triangles=scene.n_triangles,
+                  degenerate_triangles=int(is_degenerate(area, scene.triangles).sum()),
+                  clusters=n_clusters, solves=solves, refinement_capped=bool(capped))
     if settings.use_lod:
         lods = []
 

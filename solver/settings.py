@@ -100,7 +100,7 @@ class SolverSettings:
     threads: int = 2
     memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
     leaf_gather: bool = True       # a last solve with the links re-evaluated at the leaves
-    method: str = "HIERARCHICAL"   # LOCALISED once it meets its accuracy targets
+    method: str = "LOCALISED"
     recursion_depth: int = 1
     detach_threshold: float | None = None
     coupling: bool = True

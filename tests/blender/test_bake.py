@@ -221,8 +221,7 @@ def test_bake_operator_end_to_end(addon, clean_scene, tmp_path):
     assert set(report["counts"]) >= {"input_triangles", "clusters", "elements", "links",
                                      "rays"}
     assert report["counts"]["input_triangles"] == 2 * 8 * 8
-    # the default method stays HIERARCHICAL until localisation meets its targets (issue 4)
-    assert report["method"] == "HIERARCHICAL" and report["settings"]["bf_epsilon"] > 0
+    assert report["method"] == "LOCALISED" and report["settings"]["bf_epsilon"] > 0
     path = str(tmp_path / "b.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
     bpy.ops.wm.open_mainfile(filepath=path)
@@ -236,13 +235,13 @@ def test_scene_settings_to_solver_settings(addon, clean_scene):
     props = clean_scene.radiosity
     assert (props.target, props.output, props.attribute_name, props.method,
             props.recursion_depth, props.quality) == ('VERTEX_COLORS', 'RADIANCE',
-                                                      "Radiosity", 'HIERARCHICAL', 1, 'MEDIUM')
+                                                      "Radiosity", 'LOCALISED', 1, 'MEDIUM')
     props.seed = 7
     props.quality = 'HIGH'
     high = SolverSettings.preset("HIGH")
     s = props_mod.solver_settings(props)
     assert s == SolverSettings.preset("HIGH", seed=7, **{
-        k: v for k, v in dict(method='HIERARCHICAL', recursion_depth=1, use_lod=False).items()
+        k: v for k, v in dict(method='LOCALISED', recursion_depth=1, use_lod=False).items()
         if k in {f.name for f in __import__("dataclasses").fields(SolverSettings)}})
     # the preset's thresholds are shown in the expert fields
     assert props.shadow_rays == high.shadow_rays

@@ -367,3 +367,50 @@ def test_a_coupling_round_keeps_the_fixed_emitters_that_light_its_cluster():
     assert per[4:].max(1).sum() <= 0.01 * per.max(1).sum()
     np.testing.assert_array_equal(b, per[kept])
 
+
+
+def test_the_localised_report_counts_degenerate_triangles():
+    """Zero-area triangles (a collapsed face of the box) are skipped and counted by the
+    localised solve as by the hierarchical one (the Blender side reports the count)."""
+    from scenes.description import MeshObject, SceneDescription
+    from scenes.office import area_light, box, floor
+    v, f = box(-0.3, 0.3, -0.3, 0.3, 0.0, 0.6)
+    v = np.concatenate([v, [[0.3, 0.3, 0.6], [0.3, 0.3, 0.6], [0.3, 0.3, 0.6]]])
+    f = np.concatenate([f, [[len(v) - 3, len(v) - 2, len(v) - 1]]])
+    objects = [floor("floor", -3, -3, 6, 6), MeshObject("box", v, f)]
+    light = area_light((0.0, 0.0, 2.0), (1.0, 0.0, 0.0), 0.5, 0.5, 100.0)
+    scene, _ = to_solver_scene(SceneDescription(objects=objects, lights=[light]))
+    st = SolverSettings.preset("DRAFT")
+    hier, loc = solve(scene, st), solve_localised(scene, st)
+    assert loc.report["counts"]["clusters"] == 1
+    assert loc.report["counts"]["degenerate_triangles"] == \
+        hier.report["counts"]["degenerate_triangles"] == 1
+    assert np.isfinite(loc.corner_values()).all()
+
+
+def test_a_lamps_cluster_lights_the_wall_in_its_footprint_as_one_solve_does():
+    """A two-sided emitting panel above a floor beside a wall (the Cycles test's
+    emissive-mesh scene): the panel is a cluster whose footprint from its own corners
+    takes the whole wall, so the wall is solved in the panel's solve, lit by the
+    floor's light as fixed emitters. Those must be fine near the wall, not only near
+    the panel: every 30 cm band of the wall within 2.5 % of the hierarchical solve
+    (0.8 % at most; with the emitters cut for the panel's box alone, the lowest band
+    was 14 % too bright and the one at the panel's height 4 % too dark)."""
+    from scenes.cornell import grid_quad
+    from scenes.description import MeshObject, SceneDescription
+    objects = [
+        MeshObject("floor", *grid_quad((-1.5, -1.5, 0), (3, 0, 0), (0, 3, 0), 12), rho=0.6),
+        MeshObject("wall", *grid_quad((-1.5, 1.5, 0), (3, 0, 0), (0, 0, 2), 12),
+                   rho=(0.7, 0.5, 0.3)),
+        MeshObject("panel", *grid_quad((-0.3, -0.6, 1.5), (0, 0.6, 0), (0.6, 0, 0), 1),
+                   rho=0.0, emission=(12.0, 12.0, 12.0))]
+    scene, _ = to_solver_scene(SceneDescription(objects=objects, lights=[]))
+    st = SolverSettings.preset("DRAFT")
+    hier, loc = solve(scene, st), solve_localised(scene, st)
+    assert loc.report["counts"]["clusters"] == 1
+    wall = scene.object_id == 1
+    z = scene.triangles[wall][:, :, 2].ravel()
+    h, g = (s.corner_values()[wall].reshape(-1, 3) for s in (hier, loc))
+    for lo in np.arange(0.0, 2.0, 0.3):
+        band = (z >= lo) & (z < lo + 0.3)
+        assert abs(g[band].mean() / h[band].mean() - 1) < 0.025, lo
