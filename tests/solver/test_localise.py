@@ -408,9 +408,39 @@ def test_a_lamps_cluster_lights_the_wall_in_its_footprint_as_one_solve_does():
     st = SolverSettings.preset("DRAFT")
     hier, loc = solve(scene, st), solve_localised(scene, st)
     assert loc.report["counts"]["clusters"] == 1
+    _wall_bands_agree(scene, hier, loc)
+
+
+def _wall_bands_agree(scene, hier, loc):
     wall = scene.object_id == 1
     z = scene.triangles[wall][:, :, 2].ravel()
     h, g = (s.corner_values()[wall].reshape(-1, 3) for s in (hier, loc))
     for lo in np.arange(0.0, 2.0, 0.3):
         band = (z >= lo) & (z < lo + 0.3)
         assert abs(g[band].mean() / h[band].mean() - 1) < 0.025, lo
+
+
+def test_a_lamps_cluster_lights_another_cluster_directly():
+    """The panel of the test above and a white box on the floor beside it: two
+    clusters. The panel's light reaches the box's solve as an emitter of its own (its
+    surface emitters carry reflected light only, and it has none): the box's light
+    within 2 % of the hierarchical solve (0.6 %; without it, 83 % less)."""
+    from scenes.cornell import grid_quad
+    from scenes.description import MeshObject, SceneDescription
+    from scenes.office import box
+    from solver.geometry import normals_areas
+    objects = [
+        MeshObject("floor", *grid_quad((-1.5, -1.5, 0), (3, 0, 0), (0, 3, 0), 12), rho=0.6),
+        MeshObject("wall", *grid_quad((-1.5, 1.5, 0), (3, 0, 0), (0, 0, 2), 12),
+                   rho=(0.7, 0.5, 0.3)),
+        MeshObject("panel", *grid_quad((-0.3, -0.6, 1.5), (0, 0.6, 0), (0.6, 0, 0), 1),
+                   rho=0.0, emission=(12.0, 12.0, 12.0)),
+        MeshObject("box", *box(-0.5, 0.0, 0.2, 0.6, 0.0, 0.8), rho=np.full(3, 0.8))]
+    scene, _ = to_solver_scene(SceneDescription(objects=objects, lights=[]))
+    st = SolverSettings.preset("DRAFT")
+    hier, loc = solve(scene, st), solve_localised(scene, st)
+    assert loc.report["counts"]["clusters"] == 2
+    rows = scene.object_id == 3
+    _, area = normals_areas(scene.triangles[rows])
+    light = [(s.corner_values()[rows].mean(1) * area[:, None]).sum(0) for s in (hier, loc)]
+    assert np.abs(light[1] / light[0] - 1).max() < 0.02
