@@ -810,8 +810,9 @@ def _fixed_emitters(sol, keep_rows: np.ndarray, box_min: np.ndarray, box_max: np
     centre's distance from the box (or, given its footprint pieces' ``planes``, from what
     it receives on: :func:`_receiver_distance`), to ``cap`` elements at most (the roots
     at least); each element with L = B / (pi e), its mean radiosity over its exposed part
-    (B includes emission; ``emitted`` False: B - Be, its reflected light). Elements near the cluster are then fine (the floor in the cluster's own
-    penumbra beside its footprint), far ones coarse. A cut by count alone (the deepest
+    (B includes emission; ``emitted`` False: B - Be, its reflected light). Elements near
+    the cluster are then fine (the floor in the cluster's own penumbra beside its
+    footprint), far ones coarse. A cut by count alone (the deepest
     level with at most 32 elements) spread the bright floor's light over the dark floor
     beside the cluster: the chair's seat and back 2-3 % off the one-solve bake at
     MEDIUM. At 1.0 rather than 0.5 (fewer, larger fixed emitters far from the cluster,
