@@ -758,42 +758,47 @@ def relevant_emitters(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray,
     :func:`incident_bound`: the brightest first, until those left out bring together at
     most ``tail`` of what they all bring (bounds, occlusion ignored). Returns the kept
     (tri, L) and their bounds (k,3)."""
-    b = incident_bound(tri, L, box_min, box_max, per_triangle=True)
-    keep = relevant_lights(b.max(1)[:, None], tail)[:, 0]
+    keep, b = _relevant(tri, L, box_min, box_max, tail)
     return tri[keep], L[keep], b[keep]
 
 
-def _piece_planes(tri: np.ndarray) -> tuple:
-    """The planes of a cluster's footprint pieces tri (m,3,3) -- receivers of its solve
-    beside its members -- as (lo (q,3), hi (q,3), normal (q,3), offset (q,)): each
-    plane's pieces' box, its unit normal n and n.x on it."""
-    n, _ = normals_areas(tri)
-    c = tri.mean(1)
-    scale = max(float(np.ptp(tri.reshape(-1, 3), axis=0).max()), 1e-300)
-    d = np.einsum("mx,mx->m", n, c)
-    ids = _row_ids(np.round(n, 4), np.round(d / scale, 6))
-    q = int(ids.max()) + 1 if len(ids) else 0
-    lo = np.full((q, 3), np.inf)
-    hi = np.full((q, 3), -np.inf)
-    for a in range(3):
-        np.minimum.at(lo[:, a], ids, tri[:, :, a].min(1))
-        np.maximum.at(hi[:, a], ids, tri[:, :, a].max(1))
-    first = np.unique(ids, return_index=True)[1]
-    return lo, hi, n[first], d[first]
+def _relevant(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max: np.ndarray,
+              tail: float, two_sided: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`relevant_emitters`' choice as a mask (m,) bool, and every emitter's bound
+    (m,3); ``two_sided`` (m,) bool: those emit from both faces (both bounds add)."""
+    b = incident_bound(tri, L, box_min, box_max, per_triangle=True)
+    if two_sided is not None and two_sided.any():
+        b[two_sided] += incident_bound(tri[two_sided][:, ::-1], L[two_sided], box_min,
+                                       box_max, per_triangle=True)
+    return relevant_lights(b.max(1)[:, None], tail)[:, 0], b
+
+
+def _piece_planes(tri: np.ndarray, group: np.ndarray, mask: np.ndarray) -> tuple:
+    """The planar regions (:func:`_planes`) of a cluster's footprint pieces (the
+    ``mask`` rows of tri (m,3,3), ``group`` as for :func:`_groups`) -- receivers of its
+    solve beside its members -- as (lo (q,3), hi (q,3), normal (q,3), offset (q,)):
+    each region's box, its unit normal n and n.x on it."""
+    planes = _planes(tri, group, mask)
+    pts = [p for _, _, p in planes]
+    normal = np.array([n for _, n, _ in planes])
+    offset = np.array([n @ o for o, n, _ in planes])
+    return (np.array([p.min(0) for p in pts]), np.array([p.max(0) for p in pts]),
+            normal, offset)
 
 
 def _receiver_distance(c: np.ndarray, normal: np.ndarray, box_min, box_max, planes
                        ) -> np.ndarray:
     """(m,) distances of element centres c (m,3) with unit normals (m,3) from what a
     cluster's solve receives on: its members' box [box_min, box_max] and, unless they
-    lie in that plane (coplanar surfaces exchange no light), its pieces' planes' boxes
-    (:func:`_piece_planes`)."""
+    lie in its plane (coplanar surfaces exchange no light), each planar region of its
+    pieces' box (:func:`_piece_planes`)."""
     dist = box_distance(c, box_min, box_max)
     if planes is None:
         return dist
     lo, hi, pn, off = planes
     tol = 1e-6 * max(float(np.linalg.norm(box_max - box_min)), 1e-300)
-    for j in range(len(lo)):     # a loop over the pieces' few planes
+    for j in range(len(lo)):     # a loop over the pieces' few planar regions
         inside = ((np.abs(c @ pn[j] - off[j]) <= tol + 1e-6 * np.abs(off[j]))
                   & (normal @ pn[j] > COPLANAR_COS))
         dist = np.where(inside, dist, np.minimum(dist, box_distance(c, lo[j], hi[j])))
@@ -1003,25 +1008,22 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     # out of their own plane (a wall in a lamp's footprint, lit by the floor at its foot:
     # with the members' box alone, the floor there was emitters 1.5 m wide, and the
     # wall's lowest 30 cm 10-23 % too bright)
-    piece_planes = [_piece_planes(pc.tri[piece_of[k]]) if len(piece_of[k]) else None
-                    for k in range(c)]
+    piece_planes = [_piece_planes(pc.tri, group[src], pc.label == k) if len(piece_of[k])
+                    else None for k in range(c)]
 
     emitting = (label >= 0) & (scene.emission.max(1) > 0)
 
     def lamps(k):
-        """The other clusters' mesh emitters that light cluster k, by the rule of
-        :func:`relevant_lights` on their :func:`incident_bound` (both faces of a
-        two-sided one): a lamp in the next office, as the lights are."""
+        """The other clusters' mesh emitters that light cluster k, chosen as fixed
+        emitters are (:func:`relevant_emitters`): a lamp in the next office, as the
+        lights are."""
         rows = np.flatnonzero(emitting & (label != k))
         if not len(rows):
             return rows
-        tri, L = scene.triangles[rows], scene.emission[rows]
-        b = incident_bound(tri, L, recv_min[k], recv_max[k], per_triangle=True)
-        two = scene.emission_two_sided[rows]
-        if two.any():
-            b[two] += incident_bound(tri[two][:, ::-1], L[two], recv_min[k], recv_max[k],
-                                     per_triangle=True)
-        return rows[relevant_lights(b.max(1)[:, None], ctx.settings.link_eps)[:, 0]]
+        keep, _ = _relevant(scene.triangles[rows], scene.emission[rows], recv_min[k],
+                            recv_max[k], ctx.settings.link_eps,
+                            scene.emission_two_sided[rows])
+        return rows[keep]
 
     def cluster_scene(k, fixed, lights, dark):
         """Cluster k's sub-scene: members, its pieces, the rest of the environment and
