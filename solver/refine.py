@@ -217,6 +217,15 @@ class Refiner:
         # office's solve 69 % of the pairs): its centre's form factor gives its light
         Fb = self._bound(p, q)
         sure = bf_error(w, wb, e_exp, H.Brange[q], Fb, Fb) <= self.eps
+        # the Russian roulette (:meth:`roulette`) that a sure pair whose bound brings
+        # its receiver less than ROULETTE x eps will play, first on that bound: one that
+        # loses there loses on its estimate too, and needs no exact form factor (on an
+        # office's solve ~40 % of the pairs; a coupling round's ~80 %)
+        u, e_before = self._pre_roulette(p, q, wb, Fb, sure)
+        stay = ~(u > 1.0)
+        if not stay.all():
+            p, q, code, w, wb, e_exp, Fb, sure, u, e_before = (
+                a[stay] for a in (p, q, code, w, wb, e_exp, Fb, sure, u, e_before))
         F4 = np.empty((len(p), 4))
         F4[~sure] = self._oracle(p[~sure], q[~sure], code[~sure])
         F4[sure] = self._oracle(p[sure], q[sure], code[sure], 1)  # in all 4 columns: the
@@ -242,7 +251,7 @@ class Refiner:
         light = wb[oi] * Fm
         rho_p = H.rho[p[oi]].max(1)
         W = self.roulette(p[oi], q[oi], code[oi], light, rho_p * Fm, wb[oi] * Fb[oi],
-                          rho_p * Fb[oi])
+                          rho_p * Fb[oi], u[oi], e_before[oi])
         dropped, live = oi[W == 0], W > 0
         oi, light, W = oi[live], light[live], W[live]
         # shadow rays for the others
@@ -345,8 +354,31 @@ class Refiner:
                                    np.abs(Fqp * H.area[qn] / H.area[pn] - F4[near].mean(1)))
         return var, src_term
 
+    def _pre_roulette(self, p: np.ndarray, q: np.ndarray, wb: np.ndarray, Fb: np.ndarray,
+                      sure: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The roulette's draws (k,) for the sure pairs whose bound light ``wb Fb`` is
+        under ROULETTE x eps -- all of them play it, whatever their estimate --, and
+        their sources' exposures before they were probed here (k,); NaN for the other
+        pairs. A draw is > 1 where the pair loses with its bound's probability, which is
+        at least its estimate's; the others' draws decide in :meth:`roulette`, so every
+        pair survives with its estimate's probability, at either stage."""
+        u, e_before = np.full(len(p), np.nan), np.full(len(p), np.nan)
+        lim = ROULETTE * self.eps
+        pre = np.flatnonzero(sure & (wb * Fb < lim))
+        if len(pre) == 0:
+            return u, e_before
+        e0, e1 = self._probe_sources(q[pre])
+        gain = self.H.rho[p[pre]].max(1) * Fb[pre]
+        prob = np.minimum(1.0, np.maximum(wb[pre] * Fb[pre] * e0 / e1 / lim,
+                                          gain / e1 / MAX_GAIN))
+        up = self.rng.random(len(pre))
+        u[pre] = np.where(up < prob, up, 2.0)
+        e_before[pre] = e0
+        return u, e_before
+
     def roulette(self, p: np.ndarray, q: np.ndarray, code: np.ndarray, light: np.ndarray,
-                 gain: np.ndarray, light_max: np.ndarray, gain_max: np.ndarray
+                 gain: np.ndarray, light_max: np.ndarray, gain_max: np.ndarray,
+                 u: np.ndarray | None = None, e_before: np.ndarray | None = None
                  ) -> np.ndarray:
         """Russian roulette on negligible links: (k,) weights, 0 for a pair dropped, 1 / its
         survival probability for a survivor, 1 for the others.
@@ -375,7 +407,10 @@ class Refiner:
           2.7 %, below the 2.9 % between two seeds -- both measured before
           :func:`sample_visibility`'s rule for inside points).
         - The gathers do not descend to a survivor's source's children for its weighted
-          light (:meth:`FinalGather.transfer`): the links it stands for would not."""
+          light (:meth:`FinalGather.transfer`): the links it stands for would not.
+
+        ``u``, ``e_before`` (k,): a pair's draw and its source's exposure before the
+        probe, where :meth:`_pre_roulette` made them (NaN: not)."""
         H = self.H
         W = np.ones(len(p))
         lim = ROULETTE * self.eps
@@ -391,8 +426,13 @@ class Refiner:
         keep = light < lim
         c, light, gain = c[keep], light[keep], gain[keep]
         e0, e1 = self._probe_sources(q[c])
+        if e_before is not None:
+            e0 = np.where(np.isnan(e_before[c]), e0, e_before[c])
         prob = np.minimum(1.0, np.maximum(light * e0 / e1 / lim, gain / e1 / MAX_GAIN))
-        W[c] = np.where(self.rng.random(len(c)) < prob, 1.0 / np.maximum(prob, 1e-300), 0.0)
+        draw = self.rng.random(len(c))
+        if u is not None:
+            draw = np.where(np.isnan(u[c]), draw, u[c])
+        W[c] = np.where(draw < prob, 1.0 / np.maximum(prob, 1e-300), 0.0)
         return W
 
     def _probe_sources(self, q: np.ndarray, p: np.ndarray | None = None
