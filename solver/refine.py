@@ -21,7 +21,9 @@ receivers and analytic lights. One step evaluates the whole batch:
    with a partly enclosed end were let in); one bringing less than ROULETTE x
    eps first plays Russian roulette (:meth:`Refiner.roulette`: it survives with a
    probability in proportion to its light -- for a near pair, its light's bound -- and
-   carries the inverse as its weight). A
+   carries the inverse as its weight; a pair accepted on its bound whose bound is under
+   ROULETTE x eps plays it on the bound first, before its exact form factor,
+   :meth:`Refiner._pre_roulette`). A
    partly visible pair whose shadow error ``w_p B_q F 2 min(v, 1 - v)`` is over ``eps``
    is refined too (shadow edges), the others become links with the ray-cast form factor;
 4. the rest split the element responsible (the receiver when its variation dominates, the
