@@ -233,7 +233,11 @@ class Refiner:
         F4[sure] = self._oracle(p[sure], q[sure], code[sure], 1)  # in all 4 columns: the
         # sure pairs' mean form factor (their light) is the centre's, their variation 0
         Fc = F4[:, 0]
-        var, src_term = self._variation(p, q, code, F4)
+        # (the sure pairs' are not needed: their errors are 0 and their kernels the
+        # shadow's; a near one's reciprocity check was an oracle run the other way)
+        var, src_term = np.zeros(len(p)), np.zeros(len(p))
+        ns = np.flatnonzero(~sure)
+        var[ns], src_term[ns] = self._variation(p[ns], q[ns], code[ns], F4[ns])
         # the receiver's variation (how badly a constant link misrepresents it); the
         # source's own (its size for its distance, the spread of its solved radiosity
         # once known) and, for a source partly inside a closed object (a floor element
