@@ -222,9 +222,10 @@ def test_dim_links_take_fewer_samples():
 def test_negligible_links_play_roulette_and_keep_their_light(monkeypatch):
     """Pairs bringing their receiver less than ROULETTE x eps survive with a probability
     in proportion to their light and carry its inverse: far fewer links, the same light
-    in expectation (against the same refinement without the roulette). A dim source that
-    would pass on a large part of its radiosity (gain rho F above MAX_GAIN) is always
-    linked, with weight 1, so no survivor can make the iteration feed back."""
+    in expectation (against the same refinement without the roulette). Those accepted on
+    their bound play it on the bound first: most never reach the exact oracle. A dim
+    source that would pass on a large part of its radiosity (gain rho F above MAX_GAIN)
+    is always linked, with weight 1, so no survivor can make the iteration feed back."""
     import solver.refine as refine
     from solver.hierarchy import Hierarchy
     from solver.visibility import Occluders
@@ -242,17 +243,28 @@ def test_negligible_links_play_roulette_and_keep_their_light(monkeypatch):
     p = np.repeat([0, 1], n - 2)
     q = np.tile(np.arange(2, n), 2)
 
+    oracle = []
+
     def links(roulette):
         monkeypatch.setattr(refine, "ROULETTE", roulette)
         H = Hierarchy(tri, rho, np.pi * Le, np.ones(n))
         ref = refine.Refiner(H, Occluders(tri[:1] + 100.0), np.random.default_rng(3), eps=1.0,
                              min_area=1e-6, plane_tol=1e-9, shadow_rays=8, light_samples=4,
                              tick=lambda *a: None)
+        exact = ref._oracle
+        oracle.append(0)
+
+        def counted(pp, *a, **kw):
+            oracle[-1] += len(pp)
+            return exact(pp, *a, **kw)
+
+        ref._oracle = counted
         ref.refine_pairs(p, q)
         return ref.links
 
     every, some = links(0.0), links(1.0 / 32)
     assert len(every) == len(p) and (every.W == 1).all()
+    assert oracle[0] >= len(p) and oracle[1] < 0.3 * len(p), oracle
     assert len(some) < 0.2 * len(p) and (some.W >= 1).all()
     far = lambda L: L.src < 2 + len(dim)
     for r in (0, 1):   # each receiver's light from the far sources, within 3 sigma (~4 %)
