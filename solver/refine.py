@@ -69,6 +69,14 @@ RAY_BYTES = 160       # working memory per shadow ray of a batch: 2 points (x, y
 CONTACT_LEVELS = 2    # levels below the minimum area for elements along a contact line
 
 
+def _survival(light: np.ndarray, gain: np.ndarray, e0: np.ndarray, e1: np.ndarray,
+              lim: float) -> np.ndarray:
+    """(k,) a roulette pair's survival probability (:meth:`Refiner.roulette`): its light
+    (corrected from its source's exposure before the probe, e0, to after, e1) over
+    ``lim``, at least its gain rho F / e1 over MAX_GAIN, at most 1."""
+    return np.minimum(1.0, np.maximum(light * e0 / e1 / lim, gain / e1 / MAX_GAIN))
+
+
 def bf_error(w: np.ndarray, wb: np.ndarray, e: np.ndarray, brange: np.ndarray,
              kernel: np.ndarray, F: np.ndarray) -> np.ndarray:
     """(k,) the oracle's error of pairs or links from the source's side: ``w`` the
@@ -374,9 +382,7 @@ class Refiner:
         if len(pre) == 0:
             return u, e_before
         e0, e1 = self._probe_sources(q[pre])
-        gain = self.H.rho[p[pre]].max(1) * Fb[pre]
-        prob = np.minimum(1.0, np.maximum(wb[pre] * Fb[pre] * e0 / e1 / lim,
-                                          gain / e1 / MAX_GAIN))
+        prob = _survival(wb[pre] * Fb[pre], self.H.rho[p[pre]].max(1) * Fb[pre], e0, e1, lim)
         up = self.rng.random(len(pre))
         u[pre] = np.where(up < prob, up, 2.0)
         e_before[pre] = e0
@@ -434,7 +440,7 @@ class Refiner:
         e0, e1 = self._probe_sources(q[c])
         if e_before is not None:
             e0 = np.where(np.isnan(e_before[c]), e0, e_before[c])
-        prob = np.minimum(1.0, np.maximum(light * e0 / e1 / lim, gain / e1 / MAX_GAIN))
+        prob = _survival(light, gain, e0, e1, lim)
         draw = self.rng.random(len(c))
         if u is not None:
             draw = np.where(np.isnan(u[c]), draw, u[c])
