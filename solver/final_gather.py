@@ -265,7 +265,7 @@ class FinalGather:
                                              / (DIM_PAIR * self.bright)))
             if np.isfinite(descend):
                 pp, q, f, pl, budget = self._descend(x, n, pp, q, f, pl, budget, light,
-                                                     descend * self.bright)
+                                                     descend * self.bright, exposed_max)
             rays = ray_counts(budget)
             # the element each pair's shadow rays start over (-1: at the point itself)
             over = None if spread is None else np.where(emits[q], spread[pp], -1)
@@ -275,17 +275,20 @@ class FinalGather:
                 vl = self.V[pl]
                 known = ((vl == 0.0) | (vl == 1.0)) & reuse[pp]
                 vis[known], trace = vl[known], ~known
+            trace &= f > 0
             for r in np.flatnonzero(np.bincount(rays)):   # np.unique sorts, 30x slower
-                lit = np.flatnonzero((f > 0) & trace & (rays == r))
+                lit = np.flatnonzero(trace & (rays == r))
                 if len(lit) == 0:
                     continue
-                y = sample_in_front(x[pp[lit]], n[pp[lit]], H.tri[q[lit]], int(r), rng)
-                xa = np.repeat(x[pp[lit]][:, None], r, 1)
+                xl, nl = x[pp[lit]], n[pp[lit]]
+                y = sample_in_front(xl, nl, H.tri[q[lit]], int(r), rng)
+                xa = xl[:, None]          # the point itself, for each of its r rays
                 if over is not None:
                     o = over[lit]
                     s_ = np.flatnonzero(o >= 0)
+                    xa = np.repeat(xa, r, 1)
                     xa[s_] = points_at(H.tri[o[s_]], sample_bary(len(s_), int(r), rng))
-                v, ahead = sample_visibility(H, self.occ, q[lit], xa, n[pp[lit]], y,
+                v, ahead = sample_visibility(H, self.occ, q[lit], xa, nl, y,
                                              np.ones(y.shape[:2], bool))
                 vis[lit] = v.sum(1) / np.maximum(ahead.sum(1), 1)
             return pp, q, f * vis * self.W[pl]
@@ -301,14 +304,15 @@ class FinalGather:
             out += self.direct(x, n)
         return out
 
-    def _descend(self, x, n, pp, q, f, pl, budget, light, threshold):
+    def _descend(self, x, n, pp, q, f, pl, budget, light, threshold, exposed_max):
         """Replace (point, source) pairs that bring the point more than ``threshold`` (a
         multiple of the refinement's BF threshold) by the source's children, level by
         level down to the leaves (``light`` (m,): what each pair brings, f B / e in its
         brightest channel): the link was accepted for the receiver's element, but a
         point can be much nearer the source than the element's centre (a box's foot
         beside the floor element it stands on: that element's mean radiosity is not the
-        floor's at the foot). A pair's shadow-ray ``budget`` is shared among its children
+        floor's at the foot; ``exposed_max`` (n,): what each element's exposed part
+        radiates, brightest channel). A pair's shadow-ray ``budget`` is shared among its children
         in proportion to what each brings (so descending costs no more rays). Descended
         pairs keep their link's row in ``pl``: where its rays found the whole parent
         visible (or hidden) so are its children."""
@@ -323,7 +327,7 @@ class FinalGather:
             parent_budget = np.repeat(budget[big], 4)
             q = (H.first_child[q[big]][:, None] + np.arange(4)).ravel()
             f = point_to_clipped_triangle(x[pp][:, None, :], n[pp], H.tri[q], H.normal[q])[:, 0]
-            light = f * H.exposed_B(q).max(1)
+            light = f * exposed_max[q]
             share = light.reshape(-1, 4)
             tot = share.sum(1, keepdims=True)
             share = np.where(tot > 0, share / np.where(tot > 0, tot, 1.0), 0.25).ravel()

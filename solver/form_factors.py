@@ -168,9 +168,10 @@ def point_to_clipped_triangle(x, nx, tri, nq) -> np.ndarray:
     # the other rows point by point: those that see the whole source take the 3-corner
     # path too, those that see part of it (a corner in front of their plane) are clipped
     some = ((d[..., 0] > 0) | (d[..., 1] > 0) | (d[..., 2] > 0)) & front_of_q
-    r, c = np.nonzero(whole & ~rows[:, None])
-    if len(r):
-        f[r, c] = point_to_triangle(x[r, c][:, None], nx[r], tri[r])[:, 0]
+    if x.shape[1] > 1:        # (with one point per row, its row is whole or it is not)
+        r, c = np.nonzero(whole & ~rows[:, None])
+        if len(r):
+            f[r, c] = point_to_triangle(x[r, c][:, None], nx[r], tri[r])[:, 0]
     r, c = np.nonzero(some & ~whole)
     if len(r) == 0:
         return f

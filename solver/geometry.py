@@ -125,15 +125,18 @@ def sample_in_front(x: np.ndarray, nx: np.ndarray, tri: np.ndarray, samples: int
     then all count, instead of most of them falling behind and leaving none."""
     k = len(tri)
     d = np.einsum("kcx,kx->kc", tri - x[:, None, :], nx)
-    npos = (d > 0).sum(1)
+    pos = d > 0
+    npos = pos[:, 0].astype(np.int64) + pos[:, 1] + pos[:, 2]   # a sum over 3 is slower
     pick = rng.random((k, samples))
     b = sample_bary(k, samples, rng)
-    out = points_at(tri, b)           # rows wholly in front (or behind): the triangle
-    part = np.flatnonzero((npos == 1) | (npos == 2))
+    split = (npos == 1) | (npos == 2)
+    part = np.flatnonzero(split)
     if len(part) == 0:
-        return out
-    tri, d, npos, pick, b = tri[part], d[part], npos[part], pick[part], b[part]
-    pos = d > 0
+        return points_at(tri, b)      # every row wholly in front (or behind): the triangle
+    out = np.empty((k, samples, 3))
+    whole = np.flatnonzero(~split)
+    out[whole] = points_at(tri[whole], b[whole])
+    tri, d, npos, pick, b, pos = tri[part], d[part], npos[part], pick[part], b[part], pos[part]
     # roll each triangle so that its odd corner comes first: the one in front when one
     # is, the one behind when two are
     odd = np.where(npos == 1, np.argmax(pos, 1), np.argmin(pos, 1))
@@ -154,7 +157,11 @@ def sample_in_front(x: np.ndarray, nx: np.ndarray, tri: np.ndarray, samples: int
     a1 = np.linalg.norm(cross_normals(T1), axis=1)
     a2 = np.linalg.norm(cross_normals(T2), axis=1)
     second = pick * np.maximum(a1 + a2, 1e-300)[:, None] >= a1[:, None]
-    out[part] = np.where(second[..., None], points_at(T2, b), points_at(T1, b))
+    # a row with one corner in front has no second triangle (a2 = 0: never picked)
+    pts = points_at(T1, b)
+    two = np.flatnonzero(second.any(1))
+    pts[two] = np.where(second[two][..., None], points_at(T2[two], b[two]), pts[two])
+    out[part] = pts
     return out
 
 

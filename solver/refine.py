@@ -620,7 +620,8 @@ def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:
     """Shadow rays for K point pairs per row, as links and the final gather use them.
 
-    q (k,) source rows; x, y (k,K,3) receiver and source points; nx (k,3) receiver normals;
+    q (k,) source rows; x, y (k,K,3) receiver and source points (x may be (k,1,3): one
+    receiver point per row); nx (k,3) receiver normals;
     traced (k,K) which samples to trace (the others count as not visible).
     Returns (vis (k,K) in {0, 1}, ahead (k,K): the source point lies in front of the
     receiver point's plane). The visibility of a pair is ``sum(vis) / sum(ahead)``: source
@@ -637,11 +638,26 @@ def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray
     office cluster's solve diverged (residual 0.3 after 100 iterations)."""
     in_front = np.matmul(y - x, nx[:, :, None])[..., 0] > 0   # einsum is 3x slower
     go = traced & in_front
-    vis = np.zeros(x.shape[:2])
+    k, K = go.shape
+    partly = H.exposed_fraction(q) < 1.0
+    if go.all():
+        # every sample traced (the final gather's, whose source points are sampled in
+        # front of the receiver): the pairs in row order without index arrays (x may be
+        # one point per row, broadcast)
+        a = np.broadcast_to(x, y.shape).reshape(-1, 3)
+        b = y.reshape(-1, 3)
+        na = np.repeat(nx, K, 0)
+        nq = np.repeat(H.normal[q], K, 0)
+        seen = occ.segments_visible(a, b, na, nq) > 0
+        check = np.flatnonzero(seen & np.repeat(partly, K))
+        seen[check] = ~occ.inside(b[check], nq[check], nq[check])
+        return seen.reshape(k, K).astype(float), in_front
+    vis = np.zeros((k, K))
     rows, cols = np.nonzero(go)
     nq = H.normal[q[rows]]
-    seen = occ.segments_visible(x[rows, cols], y[rows, cols], nx[rows], nq) > 0
-    check = np.flatnonzero(seen & (H.exposed_fraction(q[rows]) < 1.0))
+    xb = np.broadcast_to(x, y.shape)
+    seen = occ.segments_visible(xb[rows, cols], y[rows, cols], nx[rows], nq) > 0
+    check = np.flatnonzero(seen & partly[rows])
     seen[check] = ~occ.inside(y[rows[check], cols[check]], nq[check], nq[check])
     vis[rows, cols] = seen
     return vis, in_front

@@ -121,8 +121,9 @@ class Occluders:
         org = ua + d * RAY_EPSILON       # the ray starts a hair off its end point ...
         dist = length - 2 * RAY_EPSILON  # ... and stops as short of the other
         idx = np.flatnonzero(ok)
+        every = len(idx) == n       # (nearly always): slices, not index copies
         for s in range(0, len(idx), BATCH):
-            j = idx[s:s + BATCH]
+            j = slice(s, s + BATCH) if every else idx[s:s + BATCH]
             o32 = np.ascontiguousarray(org[:, j].T, dtype=np.float32)
             d32 = np.ascontiguousarray(d[:, j].T, dtype=np.float32)
             hit = scene.run(o32, d32, dists=dist[j].astype(np.float32), query="OCCLUDED")
