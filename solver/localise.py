@@ -939,14 +939,17 @@ def _map(ctx: _Context, fn, jobs: list, size=None) -> list:
 
 def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                  name: str, cast_on: np.ndarray | None = None, head: int | None = None,
-                 occluders=None) -> _Result:
+                 occluders=None, read: int | None = None) -> _Result:
     """Localise ``scene`` once (stages 1-6) and solve its parts; ``env`` (n,) its
     environment, ``cast_on`` the environment rows footprints fall on (all by default; a
     nested level's supports only: shadows elsewhere are in its environment solve, where
     its sub-clusters occlude); ``head`` as for :func:`_plain`; ``occluders``: a nested
     level's, shared by all its sub-solves and those of the levels below it (the top
-    level's clusters, solved in worker processes, each build their own). A level without
-    clusters is solved in one piece."""
+    level's clusters, solved in worker processes, each build their own); ``read``: the
+    caller reads the corners of the first ``read`` rows only (all by default; a nested
+    level's caller its cluster's members, not the footprint pieces after them, whose rows
+    of ``H`` then hold their roots' mean irradiance, as :func:`_plain` gives its unread
+    rows). A level without clusters is solved in one piece."""
     t0 = time.perf_counter()
     n = scene.n_triangles
     recv = _receiver(scene)
@@ -955,7 +958,11 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     sp = (split(scene, env, ctx.settings, ctx.phi, cast_on)
           if objects.any() and recv_env.any() else None)
     if sp is None or sp.n_clusters == 0:
-        return _plain(scene, ctx, recv, objects, name, head=head, occluders=occluders)
+        corners = None
+        if read is not None:
+            corners = recv.copy()
+            corners[read:] = False
+        return _plain(scene, ctx, recv, objects, name, corners, head=head, occluders=occluders)
     t_split = time.perf_counter() - t0
     c, label = sp.n_clusters, sp.label
 
@@ -993,6 +1000,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     # one's from its pieces at the input's corners (_LevelIrradiance), not at theirs
     env_corners = np.zeros(ne, bool)
     env_corners[:n_p] = (pc.label < 0) & whole
+    if read is not None:   # a nested level's footprint pieces: no caller reads their corners
+        env_corners[:n_p] &= src < read
     res_env = _plain(env_scene, ctx, env_own, env_obj, name + "/environment", env_corners,
                      head=n_p, occluders=occluders)
     ctx.poll(f"{name}: environment solved")
@@ -1130,6 +1139,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             # in the worker that runs the level (so each counts its own rays)
             shared = occluders if occluders is not None else level_occluders(sub)
             return _solve_level(sub, sub_env, depth - 1, ctx, nm_, cast, head=own_rows(k),
+                                read=len(members[k]),
                                 occluders=shared)
         return on_members(k, sub, sub_own, sub_obj, nm_)
 

@@ -150,6 +150,33 @@ def test_recursive_localisation_splits_the_objects_on_a_desk():
         "DRAFT", recursion_depth=0)))
 
 
+def test_a_nested_level_gathers_only_the_corners_its_caller_reads(monkeypatch):
+    """An office's nested environment solve receives on the floor pieces under the office
+    (its parent's footprint pieces) but gathers no values at their corners: the parent
+    reads its members' corners only (before, a quarter of a nested environment's final
+    gather was spent there)."""
+    import solver.localise as loc_mod
+    from solver.scene import ENVIRONMENT
+    seen = {}
+    plain = loc_mod._plain
+
+    def spy(scene, ctx, own, objects, name, corners=None, **kw):
+        seen[name] = (scene.role, own, own if corners is None else corners)
+        return plain(scene, ctx, own, objects, name, corners, **kw)
+
+    monkeypatch.setattr(loc_mod, "_plain", spy)
+    scene, _ = to_solver_scene(office_scene(1, seed=1))
+    sol = solve_localised(scene, SolverSettings.preset("DRAFT", recursion_depth=1, threads=1))
+    nested = [n for n in seen if n.startswith("scene/0/") and "environment" in n]
+    assert "scene/0/environment" in nested and len(nested) >= 2   # and its coupling round's
+    for n in nested:
+        role, own, corners = seen[n]
+        floor = own & (role == ENVIRONMENT)
+        assert floor.sum() > 100 and not (corners & floor).any()
+        assert (corners & own).sum() > 500                         # the desk's, the chair's
+    assert np.isfinite(sol.corner_values()).all()
+
+
 def test_a_nested_levels_sub_solves_share_one_bvh(monkeypatch):
     """Every solve inside a recursed cluster (its environment, its sub-clusters, their
     coupling rounds) traces against one embree scene of the cluster's sub-scene, built
