@@ -22,6 +22,7 @@ degenerate     (n,) bool    zero-area (or non-finite-normal) input triangles, sk
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from itertools import chain
 
@@ -221,11 +222,19 @@ def prepare(triangles: np.ndarray, group: np.ndarray) -> Roots:
         tri_of = {}
         if (multi & ~as_input).any():
             from mathutils.geometry import delaunay_2d_cdt  # Blender's CDT, lazily (see DESIGN)
+            located = {}
             for r in np.flatnonzero(multi & ~as_input):   # the few regions worth a CDT
                 members = R.members(r)
-                rt = _triangulate_region(triangles[members], normal[members], area[members],
-                                         edges_v[e_start[r]:e_start[r + 1]], R.vpos,
-                                         delaunay_2d_cdt)
+                edges = edges_v[e_start[r]:e_start[r + 1]]
+                key = _region_key(triangles[members], R.vpos[edges])
+                hit = _REGION_CACHE.get(key)
+                if hit is None:
+                    rt = _triangulate_region(triangles[members], normal[members],
+                                             area[members], edges, R.vpos, delaunay_2d_cdt)
+                    hit = (rt, None if len(rt) >= len(members)
+                           else _locate_corners(rt, triangles[members]))
+                    _remember(key, hit)
+                rt, located[r] = hit
                 if len(rt) >= len(members):
                     # a small or thin region (a chair's rounded seat band): the
                     # well-shaped triangulation would only add roots, and every root
@@ -252,7 +261,7 @@ def prepare(triangles: np.ndarray, group: np.ndarray) -> Roots:
         corner_bary[ordered[kept]] = np.eye(3)
         for r, rt in tri_of.items():
             members = R.members(r)
-            cr, cb = _locate_corners(rt, triangles[members])
+            cr, cb = located[r]
             out_tri[start[r] - base:start[r] - base + len(rt)] = rt
             corner_root[members] = cr + start[r]
             corner_bary[members] = cb
@@ -263,6 +272,28 @@ def prepare(triangles: np.ndarray, group: np.ndarray) -> Roots:
     return Roots(tri=np.concatenate(roots_tri), source=np.concatenate(roots_src).astype(np.int64),
                  region=np.concatenate(roots_reg).astype(np.int64), corner_root=corner_root,
                  corner_bary=corner_bary, degenerate=R.degenerate)
+
+
+# The re-triangulated regions seen so far in this process, by content: a localised bake
+# prepares the same surfaces again and again -- an environment in its coupling rounds'
+# solves, a nested level's parts in theirs -- and a region's roots (and where its input
+# corners lie in them) depend only on its triangles and its boundary.
+_REGION_CACHE: dict = {}
+REGION_CACHE_SIZE = 4096       # regions kept (the oldest dropped first)
+
+
+def _region_key(tri: np.ndarray, boundary: np.ndarray) -> bytes:
+    """A region's identity: its member triangles (m,3,3) and boundary edges' end points
+    (b,2,3), in order (the CDT's input)."""
+    h = hashlib.blake2b(np.ascontiguousarray(tri).tobytes(), digest_size=20)
+    h.update(np.ascontiguousarray(boundary).tobytes())
+    return h.digest()
+
+
+def _remember(key: bytes, value) -> None:
+    while len(_REGION_CACHE) >= max(REGION_CACHE_SIZE, 1):
+        _REGION_CACHE.pop(next(iter(_REGION_CACHE)))
+    _REGION_CACHE[key] = value
 
 
 def _plane_basis(nrm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

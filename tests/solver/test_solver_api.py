@@ -52,10 +52,41 @@ def test_every_region_s_boundary_at_once_is_each_region_s_own():
     roots = prepare(T, group)
     back = np.einsum("nkc,nkcx->nkx", roots.corner_bary, roots.tri[roots.corner_root])
     np.testing.assert_allclose(back, T, atol=1e-12)
-    # the same roots, region by region, as each region prepared on its own
+    # the same roots, region by region, as each region prepared on its own (afresh: not
+    # from the cache of regions prepared before)
+    import solver.surfaces as su
     for r in range(R.n_regions):
+        su._REGION_CACHE.clear()
         alone = prepare(T[R.members(r)], group[R.members(r)])
         np.testing.assert_array_equal(roots.tri[roots.region == r], alone.tri)
+
+
+def test_a_region_prepared_again_is_not_triangulated_again(monkeypatch):
+    """A localised bake prepares the same surfaces in several solves (an environment in
+    its coupling rounds'): a region seen before takes its roots and corner map from the
+    cache, the same bit for bit; a region that changed (moved by a micrometre) is
+    triangulated anew; the cache keeps at most REGION_CACHE_SIZE regions."""
+    import solver.surfaces as su
+    monkeypatch.setattr(su, "_REGION_CACHE", {})
+    wall = grid(32, (-1, 0, 0), (2, 0, 0), (0, 0, 2))
+    T = np.concatenate([wall, wall + [0, 3, 0], grid(32, (0, 0, 0), (1, 0, 0), (0, 1, 0))])
+    group = np.repeat([0, 1, 2], len(wall))
+    calls = []
+    cdt = su._triangulate_region
+    monkeypatch.setattr(su, "_triangulate_region", lambda *a: calls.append(1) or cdt(*a))
+    first = prepare(T, group)
+    assert len(calls) == 3 and len(su._REGION_CACHE) == 3
+    again = prepare(T, group)
+    assert len(calls) == 3
+    for f in ("tri", "source", "region", "corner_root", "corner_bary", "degenerate"):
+        np.testing.assert_array_equal(getattr(first, f), getattr(again, f))
+    moved = T.copy()
+    moved[group == 2] += [0, 0, 1e-6]
+    prepare(moved, group)
+    assert len(calls) == 4
+    monkeypatch.setattr(su, "REGION_CACHE_SIZE", 2)
+    prepare(T + 1.0, group)
+    assert len(calls) == 7 and len(su._REGION_CACHE) == 2
 
 
 def _shadow_scene(s: float):
