@@ -312,10 +312,10 @@ class FinalGather:
         point can be much nearer the source than the element's centre (a box's foot
         beside the floor element it stands on: that element's mean radiosity is not the
         floor's at the foot; ``exposed_max`` (n,): what each element's exposed part
-        radiates, brightest channel). A pair's shadow-ray ``budget`` is shared among its children
-        in proportion to what each brings (so descending costs no more rays). Descended
-        pairs keep their link's row in ``pl``: where its rays found the whole parent
-        visible (or hidden) so are its children."""
+        radiates, brightest channel). A pair's shadow-ray ``budget`` is shared among its
+        children in proportion to what each brings (so descending costs no more rays).
+        Descended pairs keep their link's row in ``pl``: where its rays found the whole
+        parent visible (or hidden) so are its children."""
         H = self.H
         out = []
         while True:

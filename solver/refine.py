@@ -639,26 +639,21 @@ def sample_visibility(H: Hierarchy, occ: Occluders, q: np.ndarray, x: np.ndarray
     in_front = np.matmul(y - x, nx[:, :, None])[..., 0] > 0   # einsum is 3x slower
     go = traced & in_front
     k, K = go.shape
+    every = go.all()          # (the final gather's samples, all in front of their point)
     partly = H.exposed_fraction(q) < 1.0
-    if go.all():
-        # every sample traced (the final gather's, whose source points are sampled in
-        # front of the receiver): the pairs in row order without index arrays (x may be
-        # one point per row, broadcast)
-        a = np.broadcast_to(x, y.shape).reshape(-1, 3)
-        b = y.reshape(-1, 3)
-        na = np.repeat(nx, K, 0)
-        nq = np.repeat(H.normal[q], K, 0)
-        seen = occ.segments_visible(a, b, na, nq) > 0
-        check = np.flatnonzero(seen & np.repeat(partly, K))
-        seen[check] = ~occ.inside(b[check], nq[check], nq[check])
+    if every:                 # the pairs in row order, without index arrays
+        a, b = np.broadcast_to(x, y.shape).reshape(-1, 3), y.reshape(-1, 3)
+        na, nq, part = np.repeat(nx, K, 0), np.repeat(H.normal[q], K, 0), np.repeat(partly, K)
+    else:
+        rows, cols = np.nonzero(go)
+        a, b = np.broadcast_to(x, y.shape)[rows, cols], y[rows, cols]
+        na, nq, part = nx[rows], H.normal[q[rows]], partly[rows]
+    seen = occ.segments_visible(a, b, na, nq) > 0
+    check = np.flatnonzero(seen & part)
+    seen[check] = ~occ.inside(b[check], nq[check], nq[check])
+    if every:
         return seen.reshape(k, K).astype(float), in_front
     vis = np.zeros((k, K))
-    rows, cols = np.nonzero(go)
-    nq = H.normal[q[rows]]
-    xb = np.broadcast_to(x, y.shape)
-    seen = occ.segments_visible(xb[rows, cols], y[rows, cols], nx[rows], nq) > 0
-    check = np.flatnonzero(seen & partly[rows])
-    seen[check] = ~occ.inside(y[rows[check], cols[check]], nq[check], nq[check])
     vis[rows, cols] = seen
     return vis, in_front
 

@@ -23,6 +23,7 @@ degenerate     (n,) bool    zero-area (or non-finite-normal) input triangles, sk
 from __future__ import annotations
 
 import hashlib
+import threading
 from dataclasses import dataclass
 from itertools import chain
 
@@ -280,6 +281,7 @@ def prepare(triangles: np.ndarray, group: np.ndarray) -> Roots:
 # corners lie in them) depend only on its triangles and its boundary.
 _REGION_CACHE: dict = {}
 REGION_CACHE_SIZE = 4096       # regions kept (the oldest dropped first)
+_REGION_LOCK = threading.Lock()
 
 
 def _region_key(tri: np.ndarray, boundary: np.ndarray) -> bytes:
@@ -291,9 +293,10 @@ def _region_key(tri: np.ndarray, boundary: np.ndarray) -> bytes:
 
 
 def _remember(key: bytes, value) -> None:
-    while len(_REGION_CACHE) >= max(REGION_CACHE_SIZE, 1):
-        _REGION_CACHE.pop(next(iter(_REGION_CACHE)))
-    _REGION_CACHE[key] = value
+    with _REGION_LOCK:        # solves on threads (where the platform cannot fork)
+        while len(_REGION_CACHE) >= max(REGION_CACHE_SIZE, 1):
+            _REGION_CACHE.pop(next(iter(_REGION_CACHE)))
+        _REGION_CACHE[key] = value
 
 
 def _plane_basis(nrm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
