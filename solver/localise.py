@@ -90,6 +90,9 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
    solves, one after another in the worker that runs it, share one embree scene of the
    level's scene (:func:`solver.solve.level_occluders`): each of them carries the same
    occluders as copies (an office's: ~36,000 triangles, nearly every other office).
+   A nested level gathers values at the corners its caller reads only -- its cluster's
+   members, not the footprint pieces under the cluster, which take their roots' mean
+   (a quarter of a 16-office floor's nested environments' final gather was spent there).
 
 Layout: every stage works on a :class:`~solver.scene.SolverScene` (triangles and their
 attributes as arrays, see :mod:`solver.scene`) and index arrays into it; a sub-scene is a
