@@ -957,15 +957,13 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     n = scene.n_triangles
     recv = _receiver(scene)
     objects = ~env & recv
+    reads = np.arange(n) < (n if read is None else read)   # rows whose corners are read
     recv_env = env & recv
     sp = (split(scene, env, ctx.settings, ctx.phi, cast_on)
           if objects.any() and recv_env.any() else None)
     if sp is None or sp.n_clusters == 0:
-        corners = None
-        if read is not None:
-            corners = recv.copy()
-            corners[read:] = False
-        return _plain(scene, ctx, recv, objects, name, corners, head=head, occluders=occluders)
+        return _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
+                      occluders=occluders)
     t_split = time.perf_counter() - t0
     c, label = sp.n_clusters, sp.label
 
@@ -1002,9 +1000,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     # the whole input triangles' corners are read from the environment's solve; a cut
     # one's from its pieces at the input's corners (_LevelIrradiance), not at theirs
     env_corners = np.zeros(ne, bool)
-    env_corners[:n_p] = (pc.label < 0) & whole
-    if read is not None:   # a nested level's footprint pieces: no caller reads their corners
-        env_corners[:n_p] &= src < read
+    # (a nested level's footprint pieces: no caller reads their corners)
+    env_corners[:n_p] = (pc.label < 0) & whole & reads[src]
     res_env = _plain(env_scene, ctx, env_own, env_obj, name + "/environment", env_corners,
                      head=n_p, occluders=occluders)
     ctx.poll(f"{name}: environment solved")
