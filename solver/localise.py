@@ -93,6 +93,10 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
    A nested level gathers values at the corners its caller reads only -- its cluster's
    members, not the footprint pieces under the cluster, which take their roots' mean
    (a quarter of a 16-office floor's nested environments' final gather was spent there).
+   A nested level's small sub-clusters (a monitor, a keyboard beside a plant) are solved
+   with their largest neighbour (:func:`pack_groups`): still detached from the support,
+   but without a solve and a coupling exchange of their own, which cost more than their
+   few links with the neighbour.
 
 Layout: every stage works on a :class:`~solver.scene.SolverScene` (triangles and their
 attributes as arrays, see :mod:`solver.scene`) and index arrays into it; a sub-scene is a
@@ -141,6 +145,8 @@ COUPLING_TOL = 0.005     # ... stopping when one carries less than this of the r
 BOUND_ANGLE = 0.2        # incident_bound splits emitters larger than this for their distance
 BOUND_SPLITS = 3         # ... at most this many times
 MERGE_ROUNDS = 16        # bound on footprint/assessment merge rounds (a fixpoint comes first)
+PACK_RATIO = 0.1         # a nested level's sub-cluster with at most this fraction of its
+                         # largest neighbour's triangles is solved with it (pack_groups)
 
 
 # ---------------------------------------------------------------------------- sub-scenes
@@ -304,6 +310,8 @@ class Split:
     exchanged    (c,) f8    flux exchanged with the other clusters (W)
     merges       list of str, why clusters were merged
     tau          float      the detachment threshold used (W)
+    packed       None, or (c) lists: the triangle counts of the clusters each one's solve
+                 holds (:func:`pack`)
     """
 
     env: np.ndarray
@@ -318,6 +326,7 @@ class Split:
     lights: np.ndarray
     merges: list = field(default_factory=list)
     tau: float = 0.0
+    packed: list | None = None
 
     @property
     def n_clusters(self) -> int:
@@ -410,6 +419,60 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
                       "neighbour")
         label = _relabel(label, np.unique(groups, return_inverse=True)[1])
     raise SolverError("localisation did not settle: too many cluster merges")
+
+
+def pack_groups(sp: Split) -> np.ndarray:
+    """(c,) the solve each cluster of a nested level joins (0..g-1): a sub-cluster with at
+    most :data:`PACK_RATIO` times the triangles of its largest neighbour (whose box or
+    footprints meet its own) is solved with that neighbour, transitively. It stays a
+    cluster of its own in the localisation -- detached from the support it stands on --,
+    but not a solve of its own: a solve costs what its fixed emitters and lights cost
+    whatever its size, and two sibling solves exchange their light through a coupling
+    round that solves each again, while the packed one's light between the two is exact
+    and its extra links are at most 2 x PACK_RATIO of the neighbour's own. An office's
+    monitor (10 triangles) and keyboard (6) beside its plant (705) on a 16-office floor at
+    depth 1: 0.31 + 0.19 s for their own solves and 0.5 s for the office's coupling round
+    among them, against 0.27 s more for the plant's and 0.14 s for the round; the
+    16-office bake's office solves 119.5 -> 105.6 CPU-s (serial, the two run side by
+    side), the bake 149.8 -> 139.4 s."""
+    c = sp.n_clusters
+    size = np.bincount(sp.label[sp.label >= 0], minlength=c)
+    a, b = [], []
+    for i in range(c):    # a loop over a nested level's few clusters
+        if sp.neighbours[i]:
+            j = max(sp.neighbours[i], key=lambda j: (size[j], -j))
+            if size[i] <= PACK_RATIO * size[j]:
+                a.append(i)
+                b.append(j)
+    groups = connected_components(c, np.asarray(a, np.int64), np.asarray(b, np.int64))
+    return np.unique(groups, return_inverse=True)[1]
+
+
+def pack(sp: Split, tri: np.ndarray, groups: np.ndarray) -> Split:
+    """``sp`` with the clusters of each of ``groups`` (:func:`pack_groups`) as one: its
+    members, footprints, lights and neighbours the union of theirs, its light the sum."""
+    c, g = sp.n_clusters, int(groups.max()) + 1
+    if g == c:
+        return sp
+    label = _relabel(sp.label, groups)
+    lo, hi = _boxes(tri, label, g)
+    fps = [[] for _ in range(g)]
+    neigh = [set() for _ in range(g)]
+    for i in range(c):    # a loop over clusters
+        fps[groups[i]] += sp.footprints[i]
+        neigh[groups[i]] |= {int(groups[j]) for j in sp.neighbours[i]}
+    size = np.bincount(sp.label[sp.label >= 0], minlength=c)
+
+    def total(a):
+        return np.stack([np.bincount(groups, r, minlength=g) for r in a]) if len(a) else a[:, :g]
+
+    return replace(sp, label=label, box_min=lo, box_max=hi, footprints=fps,
+                   neighbours=[sorted(x - {i}) for i, x in enumerate(neigh)],
+                   received=np.bincount(groups, sp.received, minlength=g),
+                   exchanged=np.bincount(groups, sp.exchanged, minlength=g),
+                   per_light=total(sp.per_light), lights=total(sp.lights) > 0,
+                   merges=sp.merges + [f"{c - g} small cluster(s) solved with a neighbour"],
+                   packed=[size[groups == k].tolist() for k in range(g)])
 
 
 # ---------------------------------------------------------------------------- solving
@@ -964,6 +1027,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     if sp is None or sp.n_clusters == 0:
         return _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
                       occluders=occluders)
+    if cast_on is not None:      # a nested level: small sub-clusters join a neighbour's solve
+        sp = pack(sp, scene.triangles, pack_groups(sp))
     t_split = time.perf_counter() - t0
     c, label = sp.n_clusters, sp.label
 
@@ -1262,6 +1327,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                                footprints=len(sp.footprints[k]),
                                neighbours=sp.neighbours[k],
                                pieces=int(len(piece_of[k])),
+                               **({} if sp.packed is None or len(sp.packed[k]) < 2 else
+                                  dict(packed=sp.packed[k])),
                                **({} if lod_info[k] is None else dict(lod=lod_info[k])))
                           for k, r in enumerate(results)])
     if head is not None and head < n:
@@ -1595,7 +1662,9 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
     ``box_max`` (tight box), ``grown_min`` / ``grown_max`` (grown by its footprints),
     ``footprints`` (convex (h,3) polygons), ``triangles`` (rows of ``scene``), ``object_ids``,
     ``surfaces``, ``received_W``, ``exchanged_W``, ``neighbours`` (ids of the clusters whose
-    shadows meet its own), ``status`` and ``why``."""
+    shadows meet its own), ``solved_with`` (the id of the cluster whose solve it joins,
+    :func:`pack_groups`; its own id where it has a solve of its own), ``status`` and
+    ``why``."""
     settings = settings or SolverSettings()
     settings.validate()
     scene.validate()
@@ -1609,6 +1678,8 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
         if not ((~env & recv).any() and (env & recv).any()):
             return
         sp = split(sc, env, settings, phi, cast)
+        groups = pack_groups(sp) if cast is not None else np.arange(sp.n_clusters)
+        size = np.bincount(sp.label[sp.label >= 0], minlength=sp.n_clusters)
         ids = []
         for k in range(sp.n_clusters):
             mem = np.flatnonzero(sp.label == k)
@@ -1629,10 +1700,14 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
                           np.isin(mem, tops))
         for k, cid in enumerate(ids):  # neighbours by their ids, once all are numbered
             near = [ids[j] for j in sp.neighbours[k]]
+            mates = np.flatnonzero(groups == groups[k])
+            host = ids[int(mates[np.argmax(size[mates])])]   # the largest of its solve's
             out[cid]["neighbours"] = near
+            out[cid]["solved_with"] = host
             out[cid]["why"] = "; ".join(
                 sp.merges + ([f"its shadows meet clusters {near} (they occlude in its solve)"]
-                             if near else ["its box and footprints reach no other cluster"]))
+                             if near else ["its box and footprints reach no other cluster"])
+                + ([f"small beside cluster {host}: solved with it"] if host != cid else []))
 
     level(scene, np.arange(scene.n_triangles),
           environment_mask(scene.triangles, scene.object_id, scene.role), 0, -1)

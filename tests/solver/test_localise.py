@@ -150,6 +150,32 @@ def test_recursive_localisation_splits_the_objects_on_a_desk():
         "DRAFT", recursion_depth=0)))
 
 
+def test_a_small_sub_cluster_is_solved_with_its_large_neighbour(monkeypatch):
+    """On the office's desk the monitor (10 triangles), whose shadows meet the plant's
+    (705), stays a sub-cluster of its own in the preview but joins the plant's solve
+    (solved_with); the keyboard (6), whose shadows meet no other's, keeps a solve of its
+    own. The bake's nested level then has two cluster solves, one of them holding both
+    (its report's ``packed``); without packing (PACK_RATIO 0) it has three."""
+    import solver.localise as loc_mod
+    from solver.localise import preview
+    desc = office_scene(1, seed=1)
+    scene, _ = to_solver_scene(desc)
+    st = SolverSettings.preset("DRAFT", recursion_depth=1, threads=1)
+    clusters = preview(scene, st)
+    by_name = {desc.objects[int(c["object_ids"][0])].name.split(".")[-1]: c
+               for c in clusters if c["depth"] == 1}
+    plant, monitor, keyboard = by_name["plant"], by_name["monitor"], by_name["keyboard"]
+    assert monitor["solved_with"] == plant["id"] and plant["solved_with"] == plant["id"]
+    assert keyboard["solved_with"] == keyboard["id"] and not keyboard["neighbours"]
+    sol = solve_localised(scene, st)
+    nested = sol.report["hierarchy"]["clusters"][0]
+    assert [sorted(c.get("packed", [])) for c in nested["clusters"]] == [[], [10, 705]]
+    assert np.isfinite(sol.corner_values()).all()
+    monkeypatch.setattr(loc_mod, "PACK_RATIO", 0.0)
+    apart = solve_localised(scene, st).report["hierarchy"]["clusters"][0]
+    assert len(apart["clusters"]) == 3 and not any("packed" in c for c in apart["clusters"])
+
+
 def test_a_nested_level_gathers_only_the_corners_its_caller_reads(monkeypatch):
     """An office's nested environment solve receives on the floor pieces under the office
     (its parent's footprint pieces) but gathers no values at their corners: the parent
