@@ -332,6 +332,11 @@ class Split:
     def n_clusters(self) -> int:
         return len(self.box_min)
 
+    @property
+    def sizes(self) -> np.ndarray:
+        """(c,) the number of triangles of each cluster."""
+        return np.bincount(self.label[self.label >= 0], minlength=self.n_clusters)
+
 
 def _boxes(tri: np.ndarray, label: np.ndarray, k: int):
     lo = np.full((k, 3), np.inf)
@@ -433,10 +438,9 @@ def pack_groups(sp: Split) -> np.ndarray:
     monitor (10 triangles) and keyboard (6) beside its plant (705) on a 16-office floor at
     depth 1: 0.31 + 0.19 s for their own solves and 0.5 s for the office's coupling round
     among them, against 0.27 s more for the plant's and 0.14 s for the round; the
-    16-office bake's office solves 119.5 -> 105.6 CPU-s (serial, the two run side by
-    side), the bake 149.8 -> 139.4 s."""
-    c = sp.n_clusters
-    size = np.bincount(sp.label[sp.label >= 0], minlength=c)
+    16-office bake, serial, without and with packing run side by side, twice in swapped
+    order: 139.3 / 146.0 s -> 129.5 / 134.0 s."""
+    c, size = sp.n_clusters, sp.sizes
     a, b = [], []
     for i in range(c):    # a loop over a nested level's few clusters
         if sp.neighbours[i]:
@@ -450,7 +454,8 @@ def pack_groups(sp: Split) -> np.ndarray:
 
 def pack(sp: Split, tri: np.ndarray, groups: np.ndarray) -> Split:
     """``sp`` with the clusters of each of ``groups`` (:func:`pack_groups`) as one: its
-    members, footprints, lights and neighbours the union of theirs, its light the sum."""
+    members, footprints, lights and neighbours the union of theirs, its light (and, for
+    the report, its exchange) the sum."""
     c, g = sp.n_clusters, int(groups.max()) + 1
     if g == c:
         return sp
@@ -461,7 +466,7 @@ def pack(sp: Split, tri: np.ndarray, groups: np.ndarray) -> Split:
     for i in range(c):    # a loop over clusters
         fps[groups[i]] += sp.footprints[i]
         neigh[groups[i]] |= {int(groups[j]) for j in sp.neighbours[i]}
-    size = np.bincount(sp.label[sp.label >= 0], minlength=c)
+    size = sp.sizes
 
     def total(a):
         return np.stack([np.bincount(groups, r, minlength=g) for r in a]) if len(a) else a[:, :g]
@@ -1679,7 +1684,7 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
             return
         sp = split(sc, env, settings, phi, cast)
         groups = pack_groups(sp) if cast is not None else np.arange(sp.n_clusters)
-        size = np.bincount(sp.label[sp.label >= 0], minlength=sp.n_clusters)
+        size = sp.sizes
         ids = []
         for k in range(sp.n_clusters):
             mem = np.flatnonzero(sp.label == k)
