@@ -310,6 +310,8 @@ class Split:
     exchanged    (c,) f8    flux exchanged with the other clusters (W)
     merges       list of str, why clusters were merged
     tau          float      the detachment threshold used (W)
+    solve_group  (c,) i8    a nested level's: the solve each cluster joins (:func:`pack_groups`);
+                 None at the top level, where every cluster has a solve of its own
     packed       None, or (c) lists: the triangle counts of the clusters each one's solve
                  holds (:func:`pack`)
     """
@@ -326,6 +328,7 @@ class Split:
     lights: np.ndarray
     merges: list = field(default_factory=list)
     tau: float = 0.0
+    solve_group: np.ndarray | None = None
     packed: list | None = None
 
     @property
@@ -361,7 +364,8 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
           phi: float, receivers: np.ndarray | None = None) -> Split:
     """Cluster, assess, footprint and merge (stages 1-3) for the non-environment
     triangles; ``phi`` the scene's emitted power (W, max channel); ``receivers`` the
-    environment rows footprints are cast onto (all receiving environment by default)."""
+    environment rows footprints are cast onto (all receiving environment by default; given,
+    a nested level's supports, the clusters also get their ``solve_group``)."""
     tri = scene.triangles
     cl = find_clusters(tri, scene.object_id, scene.role, environment=env)
     label = np.asarray(cl.label, np.int64)
@@ -414,10 +418,11 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
         # strong exchange: join each over-threshold cluster with its strongest partner
         strong = exch.max(1) > tau if k > 1 else np.zeros(k, bool)
         if not strong.any():
-            return Split(env=env, label=label, box_min=lo, box_max=hi, footprints=fps,
-                         neighbours=[sorted(x) for x in neigh], received=received,
-                         exchanged=exch.sum(1), per_light=per_light, lights=keep,
-                         merges=merges, tau=tau)
+            sp = Split(env=env, label=label, box_min=lo, box_max=hi, footprints=fps,
+                       neighbours=[sorted(x) for x in neigh], received=received,
+                       exchanged=exch.sum(1), per_light=per_light, lights=keep,
+                       merges=merges, tau=tau)
+            return sp if receivers is None else replace(sp, solve_group=pack_groups(sp))
         s_ = np.flatnonzero(strong)
         groups = connected_components(k, s_, exch[s_].argmax(1))
         merges.append(f"{len(s_)} cluster(s) exchange more than {tau:.3g} W with a "
@@ -452,11 +457,13 @@ def pack_groups(sp: Split) -> np.ndarray:
     return np.unique(groups, return_inverse=True)[1]
 
 
-def pack(sp: Split, tri: np.ndarray, groups: np.ndarray) -> Split:
-    """``sp`` with the clusters of each of ``groups`` (:func:`pack_groups`) as one: its
+def pack(sp: Split, tri: np.ndarray) -> Split:
+    """``sp`` with the clusters of each of its solve groups (``sp.solve_group``) as one: its
     members, footprints, lights and neighbours the union of theirs, its light (and, for
     the report, its exchange) the sum."""
-    c, g = sp.n_clusters, int(groups.max()) + 1
+    groups = sp.solve_group
+    c = sp.n_clusters
+    g = c if groups is None else int(groups.max()) + 1
     if g == c:
         return sp
     label = _relabel(sp.label, groups)
@@ -477,6 +484,7 @@ def pack(sp: Split, tri: np.ndarray, groups: np.ndarray) -> Split:
                    exchanged=np.bincount(groups, sp.exchanged, minlength=g),
                    per_light=total(sp.per_light), lights=total(sp.lights) > 0,
                    merges=sp.merges + [f"{c - g} small cluster(s) solved with a neighbour"],
+                   solve_group=np.arange(g),
                    packed=[size[groups == k].tolist() for k in range(g)])
 
 
@@ -1032,8 +1040,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     if sp is None or sp.n_clusters == 0:
         return _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
                       occluders=occluders)
-    if cast_on is not None:      # a nested level: small sub-clusters join a neighbour's solve
-        sp = pack(sp, scene.triangles, pack_groups(sp))
+    sp = pack(sp, scene.triangles)   # a nested level's small sub-clusters: one solve with a
+                                     # neighbour (sp.solve_group)
     t_split = time.perf_counter() - t0
     c, label = sp.n_clusters, sp.label
 
@@ -1683,7 +1691,7 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
         if not ((~env & recv).any() and (env & recv).any()):
             return
         sp = split(sc, env, settings, phi, cast)
-        groups = pack_groups(sp) if cast is not None else np.arange(sp.n_clusters)
+        groups = sp.solve_group if sp.solve_group is not None else np.arange(sp.n_clusters)
         size = sp.sizes
         ids = []
         for k in range(sp.n_clusters):
