@@ -66,8 +66,14 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
      closed room needs the rounds (its walls and the objects in it bounce light back
      and forth); an open floor hardly any.
      A round solves again only the clusters its light reaches: the dimmest are left out
-     while their bounds on what they would receive (:func:`incident_bound`, unoccluded)
-     sum to no more than :data:`COUPLING_TOL` of the reflected light. Each cluster it
+     while what they would receive sums to no more than :data:`COUPLING_TOL` of the
+     reflected light, and each only where that is at most :data:`SKIP_TOL` of the light
+     it has (a box beside another, on a floor whose light is most of the scene's, was
+     otherwise left out of a round that brought it 2.3 % more) -- each one's by an upper
+     estimate, occlusion included
+     (:func:`incident_estimate` plus :data:`ESTIMATE_SIGMAS` standard errors, at most
+     its :func:`incident_bound`: an office's box bound was 8-13x the light its re-solve
+     then received, the light that passes through its box or that it shades). Each cluster it
      solves again keeps only the round's fixed emitters that light it
      (:func:`relevant_emitters`: the brightest first, by their bounds on the box of its
      members and footprint pieces, until those left out bound at most ``link_eps`` of the
@@ -120,14 +126,15 @@ from .cluster import environment_mask, overlap_pairs
 from .detach import detach as cut
 from .errors import Cancelled, SolverError
 from .footprint import footprint_on_plane, light_vertices
-from .geometry import box_distance, normals_areas, radii, subdivide, triangle_bary
+from .geometry import (box_distance, normals_areas, points_at, radii, sample_bary, subdivide,
+                       triangle_bary)
 from . import lod
 from .lights import intensity, radiance, shape_area, sun_irradiance
 from .scene import CLUSTER, ENVIRONMENT, SUN, Lights, SolverScene
 from .settings import SolverSettings
 from .parallel import CAN_FORK, as_worker, forked_map, in_worker
 from .final_gather import FinalGather
-from .form_factors import point_to_clipped_triangle
+from .form_factors import point_to_clipped_triangle, point_to_triangle_bound
 from .hierarchy import Hierarchy
 from .solve import (Reference, _locate_csr, check_scene, level_occluders,
                     scene_reference, solve)
@@ -142,8 +149,12 @@ PROXY_GROWTH = 1e-2      # ... the rest by its box, grown by this fraction of it
 REST_TOL = 0.02          # an object rests on another within this fraction of the lower's height
 COUPLING_ROUNDS = 4      # at most this many environment <-> cluster exchanges after the first
 COUPLING_TOL = 0.005     # ... stopping when one carries less than this of the reflected light
+SKIP_TOL = 0.01          # a round leaves out a cluster it would add at most this of its light to
 BOUND_ANGLE = 0.2        # incident_bound splits emitters larger than this for their distance
 BOUND_SPLITS = 3         # ... at most this many times
+ESTIMATE_POINTS = 256    # incident_estimate: receiver points, each gathering from ...
+ESTIMATE_RAYS = 4        # ... this many emitters drawn by their bounds
+ESTIMATE_SIGMAS = 2.0    # a round leaves a cluster out by its estimate + this many errors
 MERGE_ROUNDS = 16        # bound on footprint/assessment merge rounds (a fixpoint comes first)
 PACK_RATIO = 0.1         # a nested level's sub-cluster with at most this fraction of its
                          # largest neighbour's triangles is solved with it (pack_groups)
@@ -829,6 +840,53 @@ def incident_bound(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray, box_max:
     return np.stack([np.bincount(origin, flux[:, ch], minlength=m) for ch in range(3)], 1)
 
 
+def incident_estimate(recv: np.ndarray, tri: np.ndarray, L: np.ndarray, occ: Occluders,
+                      rng: np.random.Generator, points: int = ESTIMATE_POINTS,
+                      rays: int = ESTIMATE_RAYS) -> tuple[np.ndarray, np.ndarray]:
+    """An unbiased estimate (3,) of the flux (W) that triangles tri (m,3,3) emitting the
+    Lambertian radiance L (m,3) from their front send onto the fronts of the receiving
+    triangles recv (r,3,3), occlusion by ``occ`` included, and its standard error (3,).
+
+    ``points`` points y on the receivers (area-weighted) each gather from ``rays``
+    emitters drawn in proportion to a bound on the irradiance each sends y
+    (:func:`~solver.form_factors.point_to_triangle_bound`, brightest channel): a sample
+    is the exact clipped form factor to the emitter drawn times one shadow ray to a
+    point on it, over its bound, times the sum of the bounds. Unlike
+    :func:`incident_bound` (the flux into a box, unoccluded) it sees the light that
+    passes through a cluster's box and the light its members shade."""
+    n_r, a_r = normals_areas(recv)
+    m, A_R = len(tri), float(a_r.sum())
+    if m == 0 or not A_R > 0:
+        return np.zeros(3), np.zeros(3)
+    n_e, a_e = normals_areas(tri)
+    c_e = tri.mean(1)
+    r_e = radii(tri, c_e)
+    Lm = L.max(1)
+    pick = rng.choice(len(recv), points, p=a_r / A_R)
+    y = points_at(recv[pick], sample_bary(points, 1, rng))[:, 0]
+    ny = n_r[pick]
+    # (points, m): bounds on the irradiance (brightest channel) each emitter sends each point
+    yy, ee = np.repeat(np.arange(points), m), np.tile(np.arange(m), points)
+    w = (np.pi * Lm[ee] * point_to_triangle_bound(y[yy], ny[yy], c_e[ee], r_e[ee], a_e[ee],
+                                                 n_e[ee])).reshape(points, m)
+    W = w.sum(1)
+    # draws by each row's cumulative bounds, as one search: row i's scaled to [i, i + 1]
+    row = np.arange(points)[:, None]
+    scale = 1.0 / np.maximum(W, 1e-300)[:, None]
+    cum = (np.cumsum(w, 1) * scale + row).ravel()
+    u = rng.random((points, rays)) + row
+    yi = np.repeat(np.arange(points), rays)
+    e = np.minimum(np.searchsorted(cum, u.ravel(), side="right") - yi * m, m - 1)
+    F = point_to_clipped_triangle(y[yi][:, None], ny[yi], tri[e], n_e[e])[:, 0]
+    V = occ.segments_visible(y[yi], points_at(tri[e], sample_bary(len(e), 1, rng))[:, 0],
+                             ny[yi], n_e[e])
+    wb = w[yi, e]
+    # a sample's irradiance, pi L F V W / wb: in each channel W F V / Fb x L / L_max
+    val = np.divide(np.pi * W[yi] * F * V, wb, out=np.zeros(len(e)), where=wb > 0)[:, None] * L[e]
+    E = val.reshape(points, rays, 3).mean(1)          # (points,3) irradiance estimates
+    return A_R * E.mean(0), A_R * E.std(0) / np.sqrt(points)
+
+
 def relevant_emitters(tri: np.ndarray, L: np.ndarray, box_min: np.ndarray,
                       box_max: np.ndarray, tail: float
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1233,6 +1291,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
         reflected = max(float(_sum_flux(res_env.flux, *[r.flux for r in results])
                               ["reflected"].max()), 1e-300)
         new = list(enumerate(results))      # (cluster, its last round's result)
+        level_occ = None
         for rnd in range(COUPLING_ROUNDS):
             pf = sum((r.escape for _, r in new), np.zeros(3))
             if pf.max() <= COUPLING_TOL * reflected:
@@ -1265,7 +1324,11 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             # a far office's emitters or floor cost its links to every root of the cluster
             # for next to nothing (a 16-office floor's round: 759k links in 21 s of
             # solves, 14 of 16 offices solved again; this way 13.9 s)
-            fixed, bound, offered = [], np.zeros(c), 0
+            fixed, upper, offered = [], np.zeros(c), 0
+            if level_occ is None:   # the level's occluders (a nested level's are shared)
+                level_occ = occluders if occluders is not None else \
+                    Occluders(scene.triangles[scene.occluder])
+            rng = np.random.default_rng([ctx.settings.seed, rnd])
             for k in range(c):
                 t, L_ = d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k],
                                     planes=piece_planes[k])
@@ -1274,19 +1337,25 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                 t, L_, b = relevant_emitters(t, L_, recv_min[k], recv_max[k],
                                              ctx.settings.link_eps)
                 fixed.append((t, L_))
-                bound[k] = b.sum(0).max()
+                est, err = incident_estimate(
+                    np.concatenate([scene.triangles[members[k]], pc.tri[piece_of[k]]]),
+                    t, L_, level_occ, rng)
+                upper[k] = np.minimum(b.sum(0), est + ESTIMATE_SIGMAS * err).max()
             kept = sum(len(t) for t, _ in fixed)
             # the clusters this round's light hardly reaches are not solved again: the
-            # dimmest, while their bounds on what they would receive sum to no more than
-            # COUPLING_TOL of the reflected light (the rounds' own stopping rule)
-            order = np.argsort(bound, kind="stable")
+            # dimmest, while their upper estimates of what they would receive sum to no
+            # more than COUPLING_TOL of the reflected light (the rounds' own stopping rule),
+            # of those it would add at most SKIP_TOL of their light to
+            has = np.array([r.flux["incident"].max() for r in results])
+            small = np.flatnonzero(upper <= SKIP_TOL * has)
+            order = small[np.argsort(upper[small], kind="stable")]
             skip = np.zeros(c, bool)
-            skip[order[np.cumsum(bound[order]) <= COUPLING_TOL * reflected]] = True
+            skip[order[np.cumsum(upper[order]) <= COUPLING_TOL * reflected]] = True
             redo = np.flatnonzero(~skip)
             rounds[-1].update(fixed_emitters=int(kept),
                               fixed_emitters_left_out=int(offered - kept),
                               clusters_skipped=int(skip.sum()),
-                              skipped_bound_W=float(bound[skip].sum()))
+                              skipped_W=float(upper[skip].sum()))
             djobs = [(k, cluster_scene(k, fixed[k], Lights.empty(), True)) for k in redo]
             solved = _map(ctx, lambda kj: on_members(kj[0], *kj[1][:3], f"{name}/coupling",
                                                      cluster_lit(kj[0], kj[1][0].n_triangles)),

@@ -300,7 +300,7 @@ def test_an_open_floors_dim_coupling_round_leaves_out_what_it_hardly_reaches():
     reflected = loc.flux()["reflected"].max()
     rounds = loc.report["hierarchy"]["coupling"]
     assert rounds and rounds[0]["clusters_skipped"] >= 1
-    assert 0 < rounds[0]["skipped_bound_W"] <= COUPLING_TOL * reflected
+    assert 0 < rounds[0]["skipped_W"] <= COUPLING_TOL * reflected
     assert len(rounds[0]["clusters"]) == 4 - rounds[0]["clusters_skipped"]
     ref = solve(scene, st).flux()["reflected"].max()
     assert abs(reflected / ref - 1) < 0.02
@@ -353,6 +353,47 @@ def test_each_cluster_keeps_the_lights_that_matter_to_it():
     assert sp.n_clusters == 1
     np.testing.assert_array_equal(sp.lights[:, 0], [True, False])
     assert sp.per_light[1, 0] > 0   # it does reach the chair, a little
+
+
+def test_incident_estimate_sees_what_occludes_the_light():
+    """:func:`solver.localise.incident_estimate`, by which a coupling round leaves out
+    the clusters it hardly reaches: a unit square 1 m below a unit square emitter
+    facing it, a plate just under the emitter hiding its half x < 0.5. The estimate
+    (256 points, 4 rays each) is within 4 standard errors of the exact flux (each
+    receiver point's visible part of the emitter is a rectangle, its form factor
+    Lambert's integral; averaged over a 60 x 60 grid), its error under 5 % of it, and
+    the estimate without the plate near the closed form pi L A F (F = 0.19982)."""
+    from solver.form_factors import point_to_triangle
+    from solver.localise import incident_estimate
+    from solver.visibility import Occluders
+
+    def rect(x0, x1, y0, y1, z, up):    # two triangles facing +z (up) or -z
+        a, b, c, d = [(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)]
+        t = np.array([[a, b, c], [a, c, d]], float)
+        return t if up else t[:, ::-1]
+
+    recv, emit = rect(0, 1, 0, 1, 0.0, True), rect(0, 1, 0, 1, 1.0, False)
+    L = np.array([[1.0, 0.5, 0.25]] * 2)
+    h = 0.99                                    # the plate's height
+    plate = rect(-1, 0.5, -1, 2, h, True)
+    g = (np.arange(60) + 0.5) / 60
+    px, py = [a.ravel() for a in np.meshgrid(g, g)]
+    # a point at x sees the emitter where x_e - (1 - h)(x_e - x) >= 0.5
+    xs = (0.5 - (1 - h) * px) / h
+    F = sum(point_to_triangle(np.stack([px, py, np.zeros_like(px)], 1)[:, None],
+                              np.tile([0.0, 0.0, 1.0], (len(px), 1)),
+                              np.stack([np.array([[x0, 0, 1], [1, 0, 1], [1, 1, 1]])
+                                        if i == 0 else np.array([[x0, 0, 1], [1, 1, 1], [x0, 1, 1]])
+                                        for x0 in xs]))[:, 0]
+            for i in (0, 1)).mean()
+    exact = np.pi * L[0] * F                    # the receiver's area is 1
+    est, err = incident_estimate(recv, emit, L, Occluders(plate), np.random.default_rng(5))
+    assert (np.abs(est - exact) <= 4 * err).all() and (err < 0.05 * exact).all()
+    free, err_free = incident_estimate(recv, emit, L, Occluders(np.zeros((0, 3, 3))),
+                                       np.random.default_rng(5))
+    closed = np.pi * L[0] * 0.19982
+    assert (np.abs(free - closed) <= 4 * err_free).all() and (err_free < 0.05 * closed).all()
+    assert (exact < 0.6 * closed).all()         # the plate hides more than the half's share
 
 
 def test_incident_bound_holds_and_is_tight_for_far_emitters():
