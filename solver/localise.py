@@ -99,10 +99,10 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
    A nested level gathers values at the corners its caller reads only -- its cluster's
    members, not the footprint pieces under the cluster, which take their roots' mean
    (a quarter of a 16-office floor's nested environments' final gather was spent there).
-   A nested level's small sub-clusters (a monitor, a keyboard beside a plant) are solved
-   with their largest neighbour (:func:`pack_groups`): still detached from the support,
-   but without a solve and a coupling exchange of their own, which cost more than their
-   few links with the neighbour.
+   At every level, small clusters (a monitor, a keyboard beside a plant; a bin beside a
+   chair) are solved with their largest neighbour (:func:`pack_groups`): still detached
+   from the support or the floor, but without a solve and a coupling exchange of their
+   own, which cost more than their few links with the neighbour.
 
 Layout: every stage works on a :class:`~solver.scene.SolverScene` (triangles and their
 attributes as arrays, see :mod:`solver.scene`) and index arrays into it; a sub-scene is a
@@ -156,7 +156,7 @@ ESTIMATE_POINTS = 256    # incident_estimate: receiver points, each gathering fr
 ESTIMATE_RAYS = 4        # ... this many emitters drawn by their bounds
 ESTIMATE_SIGMAS = 2.0    # a round leaves a cluster out by its estimate + this many errors
 MERGE_ROUNDS = 16        # bound on footprint/assessment merge rounds (a fixpoint comes first)
-PACK_RATIO = 0.1         # a nested level's sub-cluster with at most this fraction of its
+PACK_RATIO = 0.1         # a cluster with at most this fraction of its
                          # largest neighbour's triangles is solved with it (pack_groups)
 
 
@@ -321,8 +321,7 @@ class Split:
     exchanged    (c,) f8    flux exchanged with the other clusters (W)
     merges       list of str, why clusters were merged
     tau          float      the detachment threshold used (W)
-    solve_group  (c,) i8    a nested level's: the solve each cluster joins (:func:`pack_groups`);
-                 None at the top level, where every cluster has a solve of its own
+    solve_group  (c,) i8    the solve each cluster joins (:func:`pack_groups`)
     packed       None, or (c) lists: the triangle counts of the clusters each one's solve
                  holds (:func:`pack`)
     """
@@ -375,8 +374,8 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
           phi: float, receivers: np.ndarray | None = None) -> Split:
     """Cluster, assess, footprint and merge (stages 1-3) for the non-environment
     triangles; ``phi`` the scene's emitted power (W, max channel); ``receivers`` the
-    environment rows footprints are cast onto (all receiving environment by default; given,
-    a nested level's supports, the clusters also get their ``solve_group``)."""
+    environment rows footprints are cast onto (all receiving environment by default; a
+    nested level's supports)."""
     tri = scene.triangles
     cl = find_clusters(tri, scene.object_id, scene.role, environment=env)
     label = np.asarray(cl.label, np.int64)
@@ -433,7 +432,7 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
                        neighbours=[sorted(x) for x in neigh], received=received,
                        exchanged=exch.sum(1), per_light=per_light, lights=keep,
                        merges=merges, tau=tau)
-            return sp if receivers is None else replace(sp, solve_group=pack_groups(sp))
+            return replace(sp, solve_group=pack_groups(sp))
         s_ = np.flatnonzero(strong)
         groups = connected_components(k, s_, exch[s_].argmax(1))
         merges.append(f"{len(s_)} cluster(s) exchange more than {tau:.3g} W with a "
@@ -443,11 +442,11 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
 
 
 def pack_groups(sp: Split) -> np.ndarray:
-    """(c,) the solve each cluster of a nested level joins (0..g-1): a sub-cluster with at
-    most :data:`PACK_RATIO` times the triangles of its largest neighbour (whose box or
+    """(c,) the solve each cluster joins (0..g-1): a cluster with at most
+    :data:`PACK_RATIO` times the triangles of its largest neighbour (whose box or
     footprints meet its own) is solved with that neighbour, transitively. It stays a
-    cluster of its own in the localisation -- detached from the support it stands on --,
-    but not a solve of its own: a solve costs what its fixed emitters and lights cost
+    cluster of its own in the localisation -- detached from the floor or the support it
+    stands on --, but not a solve of its own: a solve costs what its fixed emitters and lights cost
     whatever its size, and two sibling solves exchange their light through a coupling
     round that solves each again, while the packed one's light between the two is exact
     and its extra links are at most 2 x PACK_RATIO of the neighbour's own. An office's
@@ -458,7 +457,7 @@ def pack_groups(sp: Split) -> np.ndarray:
     order: 139.3 / 146.0 s -> 129.5 / 134.0 s."""
     c, size = sp.n_clusters, sp.sizes
     a, b = [], []
-    for i in range(c):    # a loop over a nested level's few clusters
+    for i in range(c):    # a loop over clusters, not triangles
         if sp.neighbours[i]:
             j = max(sp.neighbours[i], key=lambda j: (size[j], -j))
             if size[i] <= PACK_RATIO * size[j]:
@@ -1098,8 +1097,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     if sp is None or sp.n_clusters == 0:
         return _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
                       occluders=occluders)
-    sp = pack(sp, scene.triangles)   # a nested level's small sub-clusters: one solve with a
-                                     # neighbour (sp.solve_group)
+    sp = pack(sp, scene.triangles)   # small clusters: one solve with a neighbour
+                                     # (sp.solve_group)
     t_split = time.perf_counter() - t0
     c, label = sp.n_clusters, sp.label
 
@@ -1760,7 +1759,7 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
         if not ((~env & recv).any() and (env & recv).any()):
             return
         sp = split(sc, env, settings, phi, cast)
-        groups = sp.solve_group if sp.solve_group is not None else np.arange(sp.n_clusters)
+        groups = sp.solve_group
         size = sp.sizes
         ids = []
         for k in range(sp.n_clusters):

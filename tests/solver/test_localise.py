@@ -176,6 +176,35 @@ def test_a_small_sub_cluster_is_solved_with_its_large_neighbour(monkeypatch):
     assert len(apart["clusters"]) == 3 and not any("packed" in c for c in apart["clusters"])
 
 
+def test_a_small_cluster_beside_a_chair_is_solved_with_it(monkeypatch):
+    """Packing at the top level too: a bin (12 triangles) beside a chair (548) on the
+    floor is a cluster of its own in the preview, detached from the floor, but joins the
+    chair's solve (solved_with); the bake has one cluster solve holding both (``packed``)
+    and keeps the hierarchical solve's reflected light within 1 %. Without packing
+    (PACK_RATIO 0) it has two."""
+    import solver.localise as loc_mod
+    from scenes.description import MeshObject, SceneDescription
+    from scenes.office import area_light, box, floor, office_chair
+    from solver.localise import preview
+    objects = [floor("floor", -4, -4, 8, 8), office_chair("chair", (0.0, 0.0), 0.3),
+               MeshObject("bin", *box(0.55, 0.8, -0.12, 0.12, 0.0, 0.35), rho=np.full(3, 0.7))]
+    light = area_light((0.0, 0.0, 2.5), (1.0, 0.0, 0.0), 2.0, 1.0, 400.0)
+    scene, _ = to_solver_scene(SceneDescription(objects=objects, lights=[light]))
+    st = SolverSettings.preset("DRAFT", recursion_depth=1, threads=1)
+    clusters = {objects[int(c["object_ids"][0])].name: c for c in preview(scene, st)}
+    chair, bin_ = clusters["chair"], clusters["bin"]
+    assert chair["depth"] == bin_["depth"] == 0 and len(clusters) == 2
+    assert bin_["solved_with"] == chair["id"] == chair["solved_with"]
+    loc = solve_localised(scene, st)
+    top = loc.report["hierarchy"]["clusters"]
+    assert len(top) == 1 and sorted(top[0]["packed"]) == [12, 548]
+    ratio = loc.flux()["reflected"].max() / solve(scene, st).flux()["reflected"].max()
+    assert abs(ratio - 1) < 0.01
+    monkeypatch.setattr(loc_mod, "PACK_RATIO", 0.0)
+    apart = solve_localised(scene, st).report["hierarchy"]["clusters"]
+    assert len(apart) == 2 and not any("packed" in c for c in apart)
+
+
 def test_a_nested_level_gathers_only_the_corners_its_caller_reads(monkeypatch):
     """An office's nested environment solve receives on the floor pieces under the office
     (its parent's footprint pieces) but gathers no values at their corners: the parent
