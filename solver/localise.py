@@ -23,9 +23,14 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
    shadow of the cluster falls in the environment's solve, where the cluster occludes),
    so a cluster's cost does not grow with the number of lights in the scene.
 3. **footprint** — :mod:`solver.footprint`: the extremal shadow footprint of each cluster's
-   box from the vertices of its lights onto every receiving environment plane; clusters whose
-   boxes grown by their footprints overlap merge, to a fixpoint (merged boxes cast larger
-   footprints).
+   box from the vertices of its lights onto every receiving environment plane. Clusters
+   whose boxes or footprints meet are *neighbours*: each occludes in the other's solve, and
+   the coupling rounds carry the light between them; assessment and footprints repeat
+   after every merge, to a fixpoint (merged boxes cast larger footprints). A small cluster
+   (a monitor, a keyboard beside a plant; a bin beside a chair) is solved with its
+   largest neighbour (:func:`pack_groups`): still detached from the support or the
+   floor, but without a solve and a coupling exchange of its own, which cost more than
+   its few links with the neighbour.
 4. **detach** (§4.3.2) — :func:`solver.detach.cut` cuts the footprints out of the
    environment's planar regions with the CDT; the pieces inside join their cluster -- a
    piece inside several footprints the nearest of their clusters (the floor under a
@@ -65,15 +70,15 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
      :func:`solver.solve.solve`'s ``lit``), not as if its own dim light were all. A
      closed room needs the rounds (its walls and the objects in it bounce light back
      and forth); an open floor hardly any.
-     A round solves again only the clusters its light reaches: the dimmest are left out
-     while what they would receive sums to no more than :data:`COUPLING_TOL` of the
-     reflected light, and each only where that is at most :data:`SKIP_TOL` of the light
-     it has (a box beside another, on a floor whose light is most of the scene's, was
-     otherwise left out of a round that brought it 2.3 % more) -- each one's by an upper
-     estimate, occlusion included
-     (:func:`incident_estimate` plus :data:`ESTIMATE_SIGMAS` standard errors, at most
-     its :func:`incident_bound`: an office's box bound was 8-13x the light its re-solve
-     then received, the light that passes through its box or that it shades). Each cluster it
+     A round solves again only the clusters its light reaches. It leaves out the
+     dimmest while what they would receive sums to at most :data:`COUPLING_TOL` of the
+     reflected light, and each only where that is at most :data:`SKIP_TOL` of its own
+     light (a box beside another, on a floor holding most of the scene's light, was
+     otherwise left out of a round that brought it 2.3 % more). What a cluster would
+     receive is an upper estimate that sees occlusion: :func:`incident_estimate` plus
+     :data:`ESTIMATE_SIGMAS` standard errors, at most :func:`incident_bound` (an office's
+     box bound was 8-13x what its re-solve then received: light passes through its box,
+     and its members shade each other). Each cluster it
      solves again keeps only the round's fixed emitters that light it
      (:func:`relevant_emitters`: the brightest first, by their bounds on the box of its
      members and footprint pieces, until those left out bound at most ``link_eps`` of the
@@ -99,10 +104,6 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
    A nested level gathers values at the corners its caller reads only -- its cluster's
    members, not the footprint pieces under the cluster, which take their roots' mean
    (a quarter of a 16-office floor's nested environments' final gather was spent there).
-   At every level, small clusters (a monitor, a keyboard beside a plant; a bin beside a
-   chair) are solved with their largest neighbour (:func:`pack_groups`): still detached
-   from the support or the floor, but without a solve and a coupling exchange of their
-   own, which cost more than their few links with the neighbour.
 
 Layout: every stage works on a :class:`~solver.scene.SolverScene` (triangles and their
 attributes as arrays, see :mod:`solver.scene`) and index arrays into it; a sub-scene is a
