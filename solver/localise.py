@@ -322,7 +322,8 @@ class Split:
     exchanged    (c,) f8    flux exchanged with the other clusters (W)
     merges       list of str, why clusters were merged
     tau          float      the detachment threshold used (W)
-    solve_group  (c,) i8    the solve each cluster joins (:func:`pack_groups`)
+    solve_group  (c,) i8    the solve each cluster joins (:func:`pack_groups`; split sets it
+                 once the clusters and their neighbours are known)
     packed       None, or (c) lists: the triangle counts of the clusters each one's solve
                  holds (:func:`pack`)
     """
@@ -474,7 +475,7 @@ def pack(sp: Split, tri: np.ndarray) -> Split:
     the report, its exchange) the sum."""
     groups = sp.solve_group
     c = sp.n_clusters
-    g = c if groups is None else int(groups.max()) + 1
+    g = int(groups.max()) + 1 if c else 0
     if g == c:
         return sp
     label = _relabel(sp.label, groups)
