@@ -67,7 +67,10 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
      :data:`COUPLING_TOL` of the
      reflected light, or :data:`COUPLING_ROUNDS`. A round's dim solve is refined for its
      receivers' whole light, what the solves before it gave them (:func:`_lit`,
-     :func:`solver.solve.solve`'s ``lit``), not as if its own dim light were all. A
+     :func:`solver.solve.solve`'s ``lit``), not as if its own dim light were all, and
+     to an error budget in proportion to the part of that light it brings
+     (:func:`round_settings`: a round bringing an office 1 % of its light has 8 times
+     the first solve's BF threshold, and adds at most a third of its noise). A
      closed room needs the rounds (its walls and the objects in it bounce light back
      and forth); an open floor hardly any.
      A round solves again only the clusters its light reaches. It leaves out the
@@ -156,6 +159,8 @@ BOUND_SPLITS = 3         # ... at most this many times
 ESTIMATE_POINTS = 256    # incident_estimate: receiver points, each gathering from ...
 ESTIMATE_RAYS = 4        # ... this many emitters drawn by their bounds
 ESTIMATE_SIGMAS = 2.0    # a round leaves a cluster out by its estimate + this many errors
+ROUND_NOISE = 1.0 / 3     # a round's re-solve adds at most this x its first solve's roulette noise
+ROUND_EPS_MAX = 8.0      # ... by a BF threshold at most this many times the solve's
 MERGE_ROUNDS = 16        # bound on footprint/assessment merge rounds (a fixpoint comes first)
 PACK_RATIO = 0.1         # a cluster with at most this fraction of its
                          # largest neighbour's triangles is solved with it (pack_groups)
@@ -585,9 +590,23 @@ def _sum_flux(*fs) -> dict:
     return {k: sum((np.asarray(f[k]) for f in fs if f), np.zeros(3)) for k in keys}
 
 
+def round_settings(settings: SolverSettings, share: float) -> SolverSettings:
+    """The settings of a coupling round's re-solve that brings its receivers about
+    ``share`` of the light they already have: the BF threshold ``bf_epsilon`` times
+    ``ROUND_NOISE^2 / share``, between 1 and :data:`ROUND_EPS_MAX`. The noise the links'
+    Russian roulette adds to a receiver grows as sqrt(eps x the light it plays for)
+    (:meth:`solver.refine.Refiner.roulette`), so the round's is then at most
+    ROUND_NOISE of the first solve's (5 % more together, in quadrature), where a round
+    refined to the first solve's threshold spent its links on light that was mostly a
+    percent of its receivers' own. A round that brings a ninth of the light or more (a
+    closed room's walls and the boxes in it) is refined as the first solve was."""
+    f = float(np.clip(ROUND_NOISE ** 2 / max(share, 1e-300), 1.0, ROUND_EPS_MAX))
+    return settings if f == 1.0 else replace(settings, bf_epsilon=settings.bf_epsilon * f)
+
+
 def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarray,
            name: str, corners: np.ndarray | None = None, head: int | None = None,
-           lit: np.ndarray | None = None, occluders=None) -> _Result:
+           lit: np.ndarray | None = None, occluders=None, share: float = 1.0) -> _Result:
     """One hierarchical solve; ``own`` (n,) the rows whose corners and flux it reports,
     ``objects`` the rows whose light it hands on (``escape``, ``emitters``);
     ``corners`` the rows whose corners are gathered into ``H`` (default ``own``; a LOD
@@ -597,6 +616,8 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
     ``head``: the result covers the first rows only (``H`` and what ``evaluate`` takes):
     a sub-scene's own rows come first, its occluder copies and fixed emitters after;
     ``lit``: what a coupling round's rows already receive (:func:`_lit`);
+    ``share``: an upper estimate of the part of that which the round brings them, which
+    sets the round's error budget (:func:`round_settings`);
     ``occluders``: its level's shared occluders (:func:`solver.solve.level_occluders`)."""
     ctx.check()
     t0 = time.perf_counter()
@@ -607,7 +628,8 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
                        escape=np.zeros(3), emitters=_join(),
                        node=dict(name=name, kind="solve", surfaces=0, seconds=0.0),
                        fixed=_no_fixed)
-    sol = solve(scene, ctx.settings, cancel=ctx.cancelled.is_set, reference=ctx.ref,
+    st = ctx.settings if lit is None else round_settings(ctx.settings, share)
+    sol = solve(scene, st, cancel=ctx.cancelled.is_set, reference=ctx.ref,
                 checks=False, lit=lit, occluders=occluders)
     H = np.zeros((n, 3, 3))
     read = own if corners is None else corners
@@ -631,7 +653,8 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
                 reflected_W=np.asarray(flux["reflected"]).tolist(),
                 counts={k: rep["counts"][k] for k in ("roots", "elements", "links", "rays",
                                                     "iterations", "residual")},
-                capped=bool(rep["counts"].get("refinement_capped", False)))
+                capped=bool(rep["counts"].get("refinement_capped", False)),
+                **({} if lit is None else dict(light_share=share, bf_epsilon=st.bf_epsilon)))
     return _Result(H=H, evaluate=_SolutionIrradiance(sol), flux=flux, escape=esc,
                    emitters=emit, node=node, fixed=partial(_fixed_emitters, sol),
                    solution=sol)
@@ -1245,7 +1268,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
         """Cluster k's sub-scene rows its results are read on: members, then pieces."""
         return len(members[k]) + len(piece_of[k])
 
-    def on_members(k, sub, sub_own, sub_obj, nm_, lit=None):
+    def on_members(k, sub, sub_own, sub_obj, nm_, lit=None, share=1.0):
         """Cluster k's plain solve as a result on its full-resolution members (in its
         worker: the projection and the members' gather are part of the cluster's solve);
         ``lit`` as for :func:`_plain`."""
@@ -1254,12 +1277,12 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             corners = sub_own.copy()
             corners[len(members[k]):] = False
             return _plain(sub, ctx, sub_own, sub_obj, nm_, corners, head=own_rows(k), lit=lit,
-                          occluders=occluders)
+                          occluders=occluders, share=share)
         corners = sub_own.copy()
         corners[si.n_faces:] = False  # nor its pieces'
         if not si.interpolated:  # the stand-in's own corners are not needed
             corners[:si.n_simplified] = False
-        res = _plain(sub, ctx, sub_own, sub_obj, nm_, corners, lit=lit)
+        res = _plain(sub, ctx, sub_own, sub_obj, nm_, corners, lit=lit, share=share)
         return _on_full_mesh(res, si, scene.occluder[members[k]], ctx)
 
     def cluster_lit(k, n_sub):
@@ -1292,6 +1315,10 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
         reflected = max(float(_sum_flux(res_env.flux, *[r.flux for r in results])
                               ["reflected"].max()), 1e-300)
         new = list(enumerate(results))      # (cluster, its last round's result)
+        # what the environment's receivers have, the pieces under the clusters included
+        # (its own rows' flux leaves those out): a round's share of it (round_settings)
+        env_light = (np.asarray(res_env.solution.flux()["incident"])
+                     if res_env.solution is not None else np.zeros(3))
         level_occ = None
         for rnd in range(COUPLING_ROUNDS):
             pf = sum((r.escape for _, r in new), np.zeros(3))
@@ -1310,7 +1337,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             d_env = _plain(d_scene, ctx, d_own, np.zeros(d_scene.n_triangles, bool),
                            f"{name}/coupling {rnd + 1}: environment", d_corners, head=n_p,
                            lit=_lit(env_total.H[:n_p], d_scene.n_triangles),
-                           occluders=occluders)
+                           occluders=occluders,
+                           share=float(np.max(pf / np.maximum(env_light, 1e-300))))
             env_total = _add(env_total, d_env, ne)
             rounds.append(dict(escaped_W=pf.tolist(), emitters=len(p_tri),
                                environment=d_env.node))
@@ -1358,8 +1386,11 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                               clusters_skipped=int(skip.sum()),
                               skipped_W=float(upper[skip].sum()))
             djobs = [(k, cluster_scene(k, fixed[k], Lights.empty(), True)) for k in redo]
+            # each refined to the error budget of the part of its light the round brings
+            # it (round_settings; the surface emitters' whole power for the environment)
             solved = _map(ctx, lambda kj: on_members(kj[0], *kj[1][:3], f"{name}/coupling",
-                                                     cluster_lit(kj[0], kj[1][0].n_triangles)),
+                                                     cluster_lit(kj[0], kj[1][0].n_triangles),
+                                                     upper[kj[0]] / max(has[kj[0]], 1e-300)),
                           djobs, [int(j[1][1].sum()) for j in djobs])
             new = list(zip(redo.tolist(), solved))
             for k, r in new:

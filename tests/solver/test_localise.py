@@ -2,6 +2,7 @@
 (:mod:`solver.localise`): energy, coupling, the report's cluster hierarchy."""
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -266,6 +267,7 @@ def test_coupling_rounds_keep_a_closed_rooms_light():
     loses over 20 %. With a shell proxy of the boxes -- their box's faces emitting
     their light -- instead of their own surfaces, 3.9 % of the reflected light was
     lost, and the ceiling was 10-19 % darker."""
+    import solver.localise as L
     from scenes.cornell import cornell_box
     from solver.geometry import normals_areas
     desc = cornell_box(8)
@@ -276,8 +278,13 @@ def test_coupling_rounds_keep_a_closed_rooms_light():
     loc = solve_localised(scene, st)
     assert loc.report["counts"]["clusters"] == 1
     assert len(loc.report["hierarchy"]["coupling"]) >= 2
-    # the walls' answer to the boxes is bright: their cluster is solved again
-    assert loc.report["hierarchy"]["coupling"][0]["clusters_skipped"] == 0
+    # the walls' answer to the boxes is bright: their cluster is solved again; the walls'
+    # answer to the boxes' light, a large part of the walls' own, is refined to the first
+    # solve's threshold (round_settings)
+    first = loc.report["hierarchy"]["coupling"][0]
+    assert first["clusters_skipped"] == 0
+    assert first["environment"]["light_share"] > L.ROUND_NOISE ** 2
+    assert first["environment"]["bf_epsilon"] == st.bf_epsilon
     coupled = loc.flux()["reflected"].max() / ref - 1
     bare = solve_localised(scene, SolverSettings.preset("DRAFT", recursion_depth=0,
                                                         coupling=False))
@@ -349,6 +356,42 @@ def test_an_open_floors_dim_coupling_round_leaves_out_what_it_hardly_reaches():
     found = list(solves(loc.report["hierarchy"]))
     assert len(found) >= 5
     assert all(n["counts"]["residual"] < st.residual_tolerance for n in found if "counts" in n)
+
+
+def test_a_dim_coupling_round_is_refined_to_its_share_of_the_light(monkeypatch):
+    """round_settings: a round that brings its receivers a small part of their light is
+    refined to a BF threshold in proportion (ROUND_NOISE^2 / share, at most ROUND_EPS_MAX
+    times the solve's). On eight chairs on an open floor the round brings the floor a few
+    per cent of its light and the two chairs it solves again about 1 % of theirs: those
+    re-solves run at coarser thresholds, and the bake differs from the one whose rounds are
+    refined as the first solves were by at most ROUND_NOISE of its seed-to-seed
+    difference per corner (measured: 1.7 % RMS against 6.4 %), reflected light within
+    0.2 % (0.05 %)."""
+    import solver.localise as L
+    st = SolverSettings.preset("DRAFT", recursion_depth=0)
+    assert L.round_settings(st, 1.0) == st and L.round_settings(st, 0.2) == st
+    assert L.round_settings(st, 0.05).bf_epsilon == pytest.approx(st.bf_epsilon / 9 / 0.05)
+    assert L.round_settings(st, 1e-6).bf_epsilon == pytest.approx(L.ROUND_EPS_MAX * st.bf_epsilon)
+    scene, _ = to_solver_scene(chairs_scene(8, seed=8))
+    loc = solve_localised(scene, st)
+    first = loc.report["hierarchy"]["coupling"][0]
+    resolved = [first["environment"]] + first["clusters"]
+    assert len(resolved) >= 2
+    for n in resolved:
+        assert n["light_share"] < L.ROUND_NOISE ** 2
+        assert n["bf_epsilon"] == L.round_settings(st, n["light_share"]).bf_epsilon > st.bf_epsilon
+    monkeypatch.setattr(L, "ROUND_EPS_MAX", 1.0)
+    full = solve_localised(scene, st)
+    f = full.report["hierarchy"]["coupling"][0]
+    assert all(n["bf_epsilon"] == st.bf_epsilon for n in [f["environment"]] + f["clusters"])
+    other_seed = solve_localised(scene, replace(st, seed=1))
+    a, b = (s.flux()["reflected"].max() for s in (loc, full))
+    assert abs(a / b - 1) < 0.002
+    every = np.zeros(scene.n_triangles * 3, bool)
+    v = full.corner_values()
+    change = corner_rms(loc.corner_values(), v, every)
+    noise = corner_rms(other_seed.corner_values(), v, every)
+    assert change <= L.ROUND_NOISE * noise, (change, noise)
 
 
 def test_each_cluster_keeps_the_lights_that_matter_to_it():
