@@ -81,8 +81,10 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
      receive is an upper estimate that sees occlusion: :func:`incident_estimate` plus
      :data:`ESTIMATE_SIGMAS` standard errors, at most :func:`incident_bound` (an office's
      box bound was 8-13x what its re-solve then received: light passes through its box,
-     and its members shade each other). Each cluster it
-     solves again keeps only the round's fixed emitters that light it
+     and its members shade each other), and what a cluster left out would receive counts
+     the later rounds' light it then loses too: the estimate over 1 - q, q its ratio to
+     the cluster's estimate in the round before (at most :data:`MAX_ROUND_RATIO`). Each
+     cluster it solves again keeps only the round's fixed emitters that light it
      (:func:`relevant_emitters`: the brightest first, by their bounds on the box of its
      members and footprint pieces, until those left out bound at most ``link_eps`` of the
      round's light to it).
@@ -159,7 +161,8 @@ BOUND_SPLITS = 3         # ... at most this many times
 ESTIMATE_POINTS = 256    # incident_estimate: receiver points, each gathering from ...
 ESTIMATE_RAYS = 4        # ... this many emitters drawn by their bounds
 ESTIMATE_SIGMAS = 2.0    # a round leaves a cluster out by its estimate + this many errors
-ROUND_NOISE = 1.0 / 3     # a round's re-solve adds at most this x its first solve's roulette noise
+MAX_ROUND_RATIO = 0.9    # ... and the later rounds', shrinking by at most this ratio a round
+ROUND_NOISE = 1.0 / 3    # a round's re-solve adds at most this x its first solve's roulette noise
 ROUND_EPS_MAX = 8.0      # ... by a BF threshold at most this many times the solve's
 MERGE_ROUNDS = 16        # bound on footprint/assessment merge rounds (a fixpoint comes first)
 PACK_RATIO = 0.1         # a cluster with at most this fraction of its
@@ -1053,17 +1056,18 @@ def _supports(scene: SolverScene, rows: np.ndarray) -> tuple[np.ndarray, np.ndar
     return rows[sup[inv] & top], rows[stacked[inv]]
 
 
-def _map(ctx: _Context, fn, jobs: list, size=None) -> list:
+def _map(ctx: _Context, fn, jobs: list, size=None, what: str = "clusters solved") -> list:
     """fn over jobs (independent solves) on ``ctx.threads`` workers from the outermost
     level: forked processes where the platform forks (embreex's ray queries hold the GIL,
     so threads would share one core for them: :mod:`solver.parallel`), threads elsewhere;
     nested levels run in their worker. The main thread polls the user's cancel check and
     reports progress while it waits. ``size``: per job, an estimate of its cost (its
     receiving triangles); the largest start first, so that the last to finish is a small
-    one (results still in job order)."""
+    one (results still in job order). ``what``: the progress message's words for the
+    jobs done."""
     if size is not None and len(jobs) > 1:
         order = np.argsort(-np.asarray(size, float), kind="stable")
-        out = _map(ctx, fn, [jobs[i] for i in order])
+        out = _map(ctx, fn, [jobs[i] for i in order], what=what)
         back = [None] * len(jobs)
         for i, r in zip(order, out):
             back[i] = r
@@ -1076,7 +1080,7 @@ def _map(ctx: _Context, fn, jobs: list, size=None) -> list:
         return out
 
     def poll(done):
-        ctx.poll(f"clusters solved: {done} of {len(jobs)}", done / len(jobs))
+        ctx.poll(f"{what}: {done} of {len(jobs)}", done / len(jobs))
 
     if CAN_FORK:
         return forked_map(fn, jobs, ctx.threads, poll)
@@ -1320,6 +1324,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
         env_light = (np.asarray(res_env.solution.flux()["incident"])
                      if res_env.solution is not None else np.zeros(3))
         level_occ = None
+        last = np.full(c, np.nan)   # each cluster's upper estimate in the round before (W)
         for rnd in range(COUPLING_ROUNDS):
             pf = sum((r.escape for _, r in new), np.zeros(3))
             if pf.max() <= COUPLING_TOL * reflected:
@@ -1353,38 +1358,55 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             # a far office's emitters or floor cost its links to every root of the cluster
             # for next to nothing (a 16-office floor's round: 759k links in 21 s of
             # solves, 14 of 16 offices solved again; this way 13.9 s)
-            fixed, upper, offered = [], np.zeros(c), 0
             if level_occ is None:   # the level's occluders (a nested level's are shared)
                 level_occ = occluders if occluders is not None else \
                     Occluders(scene.triangles[scene.occluder])
-            rng = np.random.default_rng([ctx.settings.seed, rnd])
-            for k in range(c):
+
+            def offer(k, rnd=rnd, d_env=d_env):
+                """Cluster k's fixed emitters of this round (tri, L), how many it was
+                offered, and an upper estimate of what they bring it (W, brightest channel)."""
                 t, L_ = d_env.fixed(keep_for(k), sp.box_min[k], sp.box_max[k],
                                     planes=piece_planes[k])
                 t, L_ = np.concatenate([t, p_tri[owner != k]]), np.concatenate([L_, p_L[owner != k]])
-                offered += len(t)
+                offered = len(t)
                 t, L_, b = relevant_emitters(t, L_, recv_min[k], recv_max[k],
                                              ctx.settings.link_eps)
-                fixed.append((t, L_))
                 est, err = incident_estimate(
                     np.concatenate([scene.triangles[members[k]], pc.tri[piece_of[k]]]),
-                    t, L_, level_occ, rng)
-                upper[k] = np.minimum(b.sum(0), est + ESTIMATE_SIGMAS * err).max()
+                    t, L_, level_occ, np.random.default_rng([ctx.settings.seed, rnd, k]))
+                return t, L_, offered, float(np.minimum(b.sum(0), est + ESTIMATE_SIGMAS * err).max())
+
+            # the clusters' offers are independent: on the workers (2 s of serial work on a
+            # 16-office floor)
+            offers = _map(ctx, offer, list(range(c)), what="coupling round: clusters assessed")
+            fixed = [(t, L_) for t, L_, _, _ in offers]
+            offered = sum(o[2] for o in offers)
+            upper = np.array([o[3] for o in offers])
             kept = sum(len(t) for t, _ in fixed)
             # the clusters this round's light hardly reaches are not solved again: the
             # dimmest, while their upper estimates of what they would receive sum to no
             # more than COUPLING_TOL of the reflected light (the rounds' own stopping rule),
             # of those it would add at most SKIP_TOL of their light to
+            # -- counting what it would lose in the later rounds too: its answer to this
+            # round's light is what lights the others, and itself by way of them, in the
+            # next, so what a cluster left out loses is about this round's estimate times
+            # 1 / (1 - q), q the ratio of its estimates in this round and the one before
+            # (a round's light shrinks geometrically; two boxes facing each other: 18 %,
+            # 4 %, 1.5 % of their light; left out of the third round at 1.5 %, a box came
+            # out 2.4 % darker than HIERARCHICAL)
             has = np.array([r.flux["incident"].max() for r in results])
-            small = np.flatnonzero(upper <= SKIP_TOL * has)
-            order = small[np.argsort(upper[small], kind="stable")]
+            q = np.clip(np.nan_to_num(upper / last, nan=0.0), 0.0, MAX_ROUND_RATIO)
+            lost = upper / (1.0 - q)
+            last = upper
+            small = np.flatnonzero(lost <= SKIP_TOL * has)
+            order = small[np.argsort(lost[small], kind="stable")]
             skip = np.zeros(c, bool)
-            skip[order[np.cumsum(upper[order]) <= COUPLING_TOL * reflected]] = True
+            skip[order[np.cumsum(lost[order]) <= COUPLING_TOL * reflected]] = True
             redo = np.flatnonzero(~skip)
             rounds[-1].update(fixed_emitters=int(kept),
                               fixed_emitters_left_out=int(offered - kept),
                               clusters_skipped=int(skip.sum()),
-                              skipped_W=float(upper[skip].sum()))
+                              skipped_W=float(lost[skip].sum()))
             djobs = [(k, cluster_scene(k, fixed[k], Lights.empty(), True)) for k in redo]
             # each refined to the error budget of the part of its light the round brings
             # it (round_settings; the surface emitters' whole power for the environment)

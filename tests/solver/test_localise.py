@@ -298,13 +298,17 @@ def test_coupling_rounds_keep_a_closed_rooms_light():
         assert np.abs(light[1] / light[0] - 1).max() < 0.03, ob.name
 
 
-def test_coupling_carries_the_light_one_cluster_sends_another():
+@pytest.mark.parametrize("seed", [0, 3])
+def test_coupling_carries_the_light_one_cluster_sends_another(seed):
     """Two white boxes 0.6 m apart, a small light between them above: two clusters, their
     facing sides lighting each other. Each coupling round lights a cluster again with the
     other clusters' proxies as well as the environment's answer: the localised solve keeps
     the reflected light and the light on either box within 2 % of the hierarchical one
     (carried only by way of the floor, the box-to-box light was lost: 9.6 % of the scene's
-    reflected light, 10 % of a box's)."""
+    reflected light, 10 % of a box's). Neither box is left out of a round: the third
+    brings each about 1 % of its light, and when one box was left out on that (seeds 0
+    and 3, counting that round's light only), it lost the fourth round's too and came
+    out 2.4 % darker."""
     from scenes.description import MeshObject, SceneDescription
     from scenes.office import area_light, box, floor
     from solver.geometry import normals_areas
@@ -313,9 +317,10 @@ def test_coupling_carries_the_light_one_cluster_sends_another():
                MeshObject("b", *box(0.3, 0.9, -0.3, 0.3, 0.0, 1.2), rho=np.full(3, 0.9))]
     light = area_light((0.0, 0.0, 1.6), (1.0, 0.0, 0.0), 0.3, 0.3, 300.0)
     scene, _ = to_solver_scene(SceneDescription(objects=objects, lights=[light]))
-    st = SolverSettings.preset("DRAFT", recursion_depth=0)
+    st = SolverSettings.preset("DRAFT", recursion_depth=0, seed=seed)
     hier, loc = solve(scene, st), solve_localised(scene, st)
     assert loc.report["counts"]["clusters"] == 2
+    assert all(r.get("clusters_skipped", 0) == 0 for r in loc.report["hierarchy"]["coupling"])
     ratio = loc.flux()["reflected"].max() / hier.flux()["reflected"].max()
     assert abs(ratio - 1) < 0.02
     for oid in (1, 2):
