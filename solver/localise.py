@@ -1374,7 +1374,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
                 est, err = incident_estimate(
                     np.concatenate([scene.triangles[members[k]], pc.tri[piece_of[k]]]),
                     t, L_, level_occ, np.random.default_rng([ctx.settings.seed, rnd, k]))
-                return t, L_, offered, float(np.minimum(b.sum(0), est + ESTIMATE_SIGMAS * err).max())
+                most = np.minimum(b.sum(0), est + ESTIMATE_SIGMAS * err).max()
+                return t, L_, offered, float(most)
 
             # the clusters' offers are independent: on the workers (2 s of serial work on a
             # 16-office floor)
@@ -1392,7 +1393,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             # next, so what a cluster left out loses is about this round's estimate times
             # 1 / (1 - q), q the ratio of its estimates in this round and the one before
             # (a round's light shrinks geometrically; two boxes facing each other: 18 %,
-            # 4 %, 1.5 % of their light; left out of the third round at 1.5 %, a box came
+            # 4 %, 1.5 % of their light; left out of the third on an estimate of 1 %, a box came
             # out 2.4 % darker than HIERARCHICAL)
             has = np.array([r.flux["incident"].max() for r in results])
             q = np.clip(np.nan_to_num(upper / last, nan=0.0), 0.0, MAX_ROUND_RATIO)
