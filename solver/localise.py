@@ -1396,7 +1396,9 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
             # 4 %, 1.5 % of their light; left out of the third on an estimate of 1 %, a box came
             # out 2.4 % darker than HIERARCHICAL)
             has = np.array([r.flux["incident"].max() for r in results])
-            q = np.clip(np.nan_to_num(upper / last, nan=0.0), 0.0, MAX_ROUND_RATIO)
+            # (no estimate before, the first round: q 0; one of 0 before: q at its most)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                q = np.clip(np.nan_to_num(upper / last, nan=0.0), 0.0, MAX_ROUND_RATIO)
             lost = upper / (1.0 - q)
             last = upper
             small = np.flatnonzero(lost <= SKIP_TOL * has)
