@@ -31,6 +31,10 @@ Stages of :func:`solve_localised` (one level; recursion repeats them inside a cl
    largest neighbour (:func:`pack_groups`): still detached from the support or the
    floor, but without a solve and a coupling exchange of its own, which cost more than
    its few links with the neighbour.
+   A scene of one cluster that reflects at least :data:`ONE_PIECE_SHARE` of its light
+   (a Cornell box's two boxes: a quarter) is solved in one piece (:func:`one_piece`):
+   localisation would save it only the links between the cluster and its environment,
+   and every coupling round would cost about what the first solves did.
 4. **detach** (§4.3.2) — :func:`solver.detach.cut` cuts the footprints out of the
    environment's planar regions with the CDT; the pieces inside join their cluster -- a
    piece inside several footprints the nearest of their clusters (the floor under a
@@ -167,6 +171,8 @@ ROUND_EPS_MAX = 8.0      # ... by a BF threshold at most this many times the sol
 MERGE_ROUNDS = 16        # bound on footprint/assessment merge rounds (a fixpoint comes first)
 PACK_RATIO = 0.1         # a cluster with at most this fraction of its
                          # largest neighbour's triangles is solved with it (pack_groups)
+ONE_PIECE_SHARE = ROUND_NOISE ** 2  # a scene of one cluster reflecting this much of its
+                         # light is solved in one piece (one_piece)
 
 
 # ---------------------------------------------------------------------------- sub-scenes
@@ -449,6 +455,30 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
                       "neighbour")
         label = _relabel(label, np.unique(groups, return_inverse=True)[1])
     raise SolverError("localisation did not settle: too many cluster merges")
+
+
+def one_piece(sp: Split, scene: SolverScene, phi: float) -> str | None:
+    """Why the scene split as ``sp`` is better solved in one piece, or None. A scene of
+    one cluster gains from localisation only the links between the cluster and its
+    environment, and pays for its coupling rounds; when the cluster's reflected light
+    (its BFA estimate, ``received`` times its mean reflectance) is at least
+    :data:`ONE_PIECE_SHARE` of the scene's light ``phi`` (W), every round is re-solved at
+    the first solve's accuracy (:func:`round_settings`) and costs about as much as the
+    first solves: the DRAFT Cornell box (the two boxes one cluster, 24 % of the light in
+    the closed room) took 9.4 s localised against 4.5 s in one piece. A chair on a floor
+    (0.4 %) or an office (8 %) is still localised. Applied to the scene's top level only
+    (a nested level's light is its caller's)."""
+    if sp.n_clusters != 1:
+        return None
+    rows = np.flatnonzero(sp.label == 0)
+    _, area = normals_areas(scene.triangles[rows])
+    rho = float((scene.rho[rows].max(1) * area).sum() / max(float(area.sum()), 1e-300))
+    share = rho * float(sp.received[0]) / max(phi, 1e-300)
+    if share < ONE_PIECE_SHARE:
+        return None
+    return (f"solved in one piece with its environment: the scene's only cluster "
+            f"reflects about {100 * share:.0f} % of its light, so coupling it with its "
+            f"environment would cost more than detaching it saves")
 
 
 def pack_groups(sp: Split) -> np.ndarray:
@@ -1126,6 +1156,13 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     if sp is None or sp.n_clusters == 0:
         return _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
                       occluders=occluders)
+    why = one_piece(sp, scene, ctx.phi) if depth == ctx.settings.recursion_depth else None
+    if why is not None:
+        t_split = time.perf_counter() - t0
+        res = _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
+                     occluders=occluders)
+        res.node.update(why=why, split_seconds=t_split)
+        return res
     sp = pack(sp, scene.triangles)   # small clusters: one solve with a neighbour
                                      # (sp.solve_group)
     t_split = time.perf_counter() - t0
@@ -1817,6 +1854,7 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
         if not ((~env & recv).any() and (env & recv).any()):
             return
         sp = split(sc, env, settings, phi, cast)
+        whole = one_piece(sp, sc, phi) if depth == 0 else None
         groups = sp.solve_group
         size = sp.sizes
         ids = []
@@ -1830,8 +1868,9 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
                             footprints=polys, triangles=rows[mem],
                             object_ids=np.unique(sc.object_id[mem]), surfaces=len(mem),
                             received_W=float(sp.received[k]),
-                            exchanged_W=float(sp.exchanged[k]), status="detached"))
-            if depth < settings.recursion_depth:
+                            exchanged_W=float(sp.exchanged[k]),
+                            status="detached" if whole is None else "one piece"))
+            if depth < settings.recursion_depth and whole is None:
                 tops, stacked = _supports(sc, mem)
                 if len(stacked):
                     sub, _ = _assemble([_take(sc, mem)], sc.lights)
@@ -1843,7 +1882,7 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
             host = ids[int(mates[np.argmax(size[mates])])]   # the largest of its solve's
             out[cid]["neighbours"] = near
             out[cid]["solved_with"] = host
-            out[cid]["why"] = "; ".join(
+            out[cid]["why"] = whole or "; ".join(
                 sp.merges + ([f"its shadows meet clusters {near} (they occlude in its solve)"]
                              if near else ["its box and footprints reach no other cluster"])
                 + ([f"small beside cluster {host}: solved with it"] if host != cid else []))

@@ -259,9 +259,10 @@ def test_a_nested_levels_sub_solves_share_one_bvh(monkeypatch):
     assert np.isfinite(sol.corner_values()).all()
 
 
-def test_coupling_rounds_keep_a_closed_rooms_light():
+def test_coupling_rounds_keep_a_closed_rooms_light(monkeypatch):
     """A Cornell box (closed on five sides: the light goes back and forth between the
-    walls and the boxes, whose light is half the ceiling's): the coupled localised solve
+    walls and the boxes, whose light is half the ceiling's), localised although a bake
+    solves it in one piece (one_piece; the next test): the coupled localised solve
     keeps the reflected light within 2 % of the hierarchical one (0.6 %), and the light
     on every wall and box within 3 % (1.5 % at most); the thesis's uncoupled detachment
     loses over 20 %. With a shell proxy of the boxes -- their box's faces emitting
@@ -270,6 +271,7 @@ def test_coupling_rounds_keep_a_closed_rooms_light():
     import solver.localise as L
     from scenes.cornell import cornell_box
     from solver.geometry import normals_areas
+    monkeypatch.setattr(L, "ONE_PIECE_SHARE", np.inf)   # the forked workers inherit it
     desc = cornell_box(8)
     scene, _ = to_solver_scene(desc)
     st = SolverSettings.preset("DRAFT", recursion_depth=0)
@@ -296,6 +298,35 @@ def test_coupling_rounds_keep_a_closed_rooms_light():
         light = [(s.corner_values()[rows].mean(1) * area[rows, None]).sum(0)
                  for s in (hier, loc)]
         assert np.abs(light[1] / light[0] - 1).max() < 0.03, ob.name
+
+
+def test_a_scene_of_one_bright_cluster_is_solved_in_one_piece():
+    """The Cornell box's two boxes are its only cluster and reflect about a quarter of
+    its light (BFA): their coupling rounds would each cost about what the first solves
+    did (9.4 s localised against 4.5 s in one piece at DRAFT), so the localised bake
+    solves the scene in one piece -- the hierarchical solve -- and says
+    why, and the preview shows the cluster as not detached. A chair on a floor (0.4 %
+    of the light) is detached."""
+    import solver.localise as L
+    from scenes.cornell import cornell_box
+    scene, _ = to_solver_scene(cornell_box(4))
+    st = SolverSettings.preset("DRAFT")
+    sp = L.split(scene, L.environment_mask(scene.triangles, scene.object_id, scene.role),
+                 st, L.scene_reference(scene).b_ref * L.scene_reference(scene).area, None)
+    assert sp.n_clusters == 1
+    loc = solve_localised(scene, st)
+    top = loc.report["hierarchy"]
+    assert top["kind"] == "solve" and "one piece" in top["why"] and "24 %" in top["why"]
+    assert loc.report["counts"]["clusters"] == 0 and loc.report["counts"]["solves"] == 1
+    # (the localised result holds H = pi E/pi: equal to the last bits)
+    np.testing.assert_allclose(loc.corner_values(), solve(scene, st).corner_values(),
+                               rtol=1e-12, atol=1e-15)
+    (c,) = L.preview(scene, st)
+    assert c["status"] == "one piece" and c["why"] == top["why"]
+    chair, _ = to_solver_scene(chairs_scene(1, seed=1))
+    (c,) = L.preview(chair, st)
+    assert c["status"] == "detached"
+    assert solve_localised(chair, st).report["counts"]["clusters"] == 1
 
 
 @pytest.mark.parametrize("seed", [0, 3])
