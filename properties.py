@@ -75,9 +75,9 @@ class RadiosityPreviewCluster(bpy.types.PropertyGroup):
                             "(estimate, W)", default=0.0, unit='POWER')
     exchanged: FloatProperty(name="Exchanged", description="Light the cluster exchanges with "
                              "the other clusters (estimate, W)", default=0.0, unit='POWER')
-    status: StringProperty(name="Status", description="Detached (solved on its own) or "
-                           "merged", default="")
-    why: StringProperty(name="Why", description="Why the cluster was detached or merged",
+    status: StringProperty(name="Status", description="Detached (solved on its own), or one "
+                           "piece (solved with the whole scene)", default="")
+    why: StringProperty(name="Why", description="Why the cluster is solved as it is",
                         default="")
     objects: StringProperty(name="Objects", description="Names of the cluster's objects",
                             default="")

@@ -476,9 +476,8 @@ def one_piece(sp: Split, scene: SolverScene, phi: float) -> str | None:
     share = rho * float(sp.received[0]) / max(phi, 1e-300)
     if share < ONE_PIECE_SHARE:
         return None
-    return (f"solved in one piece with its environment: the scene's only cluster "
-            f"reflects about {100 * share:.0f} % of its light, so coupling it with its "
-            f"environment would cost more than detaching it saves")
+    return (f"the scene's only cluster, reflecting about {100 * share:.0f} % of its light: "
+            f"coupling it with its environment would cost more than detaching it saves")
 
 
 def pack_groups(sp: Split) -> np.ndarray:
@@ -1161,7 +1160,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
         t_split = time.perf_counter() - t0
         res = _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
                      occluders=occluders)
-        res.node.update(why=why, split_seconds=t_split)
+        res.node.update(one_piece=why, split_seconds=t_split)
         return res
     sp = pack(sp, scene.triangles)   # small clusters: one solve with a neighbour
                                      # (sp.solve_group)
@@ -1826,6 +1825,10 @@ def solve_localised(scene: SolverScene, settings: SolverSettings | None = None,
                       lod_faces_before=sum(d["faces_before"] for d in lods),
                       lod_faces_after=sum(d["faces_after"] for d in lods))
     notes = [f"refinement capped by the memory budget in {', '.join(capped)}"] if capped else []
+    if "one_piece" in res.node:
+        notes.append(f"solved in one piece: {res.node['one_piece']}"
+                     + ("; the level of detail, which grades clusters, simplified nothing"
+                        if settings.use_lod else ""))
     report = dict(phases=phases, counts=counts, method="LOCALISED",
                   seconds=time.perf_counter() - t0, hierarchy=res.node, notes=notes)
     return LocalisedSolution(scene=scene, H=res.H, _evaluate=res.evaluate, _flux=res.flux,
@@ -1839,8 +1842,9 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
     ``footprints`` (convex (h,3) polygons), ``triangles`` (rows of ``scene``), ``object_ids``,
     ``surfaces``, ``received_W``, ``exchanged_W``, ``neighbours`` (ids of the clusters whose
     shadows meet its own), ``solved_with`` (the id of the cluster whose solve it joins,
-    :func:`pack_groups`; its own id where it has a solve of its own), ``status`` and
-    ``why``."""
+    :func:`pack_groups`; its own id where it has a solve of its own), ``status``
+    ('detached', or 'one piece' where the bake solves the scene in one piece:
+    :func:`one_piece`) and ``why``."""
     settings = settings or SolverSettings()
     settings.validate()
     scene.validate()

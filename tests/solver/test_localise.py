@@ -316,13 +316,15 @@ def test_a_scene_of_one_bright_cluster_is_solved_in_one_piece():
     assert sp.n_clusters == 1
     loc = solve_localised(scene, st)
     top = loc.report["hierarchy"]
-    assert top["kind"] == "solve" and "one piece" in top["why"] and "24 %" in top["why"]
+    why = top["one_piece"]
+    assert top["kind"] == "solve" and "only cluster" in why and "24 %" in why
+    assert loc.report["notes"] == [f"solved in one piece: {why}"]
     assert loc.report["counts"]["clusters"] == 0 and loc.report["counts"]["solves"] == 1
     # (the localised result holds H = pi E/pi: equal to the last bits)
     np.testing.assert_allclose(loc.corner_values(), solve(scene, st).corner_values(),
                                rtol=1e-12, atol=1e-15)
     (c,) = L.preview(scene, st)
-    assert c["status"] == "one piece" and c["why"] == top["why"]
+    assert c["status"] == "one piece" and c["why"] == why
     chair, _ = to_solver_scene(chairs_scene(1, seed=1))
     (c,) = L.preview(chair, st)
     assert c["status"] == "detached"
