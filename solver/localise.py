@@ -331,6 +331,7 @@ class Split:
     neighbours   list of (c) sorted lists: clusters whose box or footprints meet this one's
                  (each occludes in the other's solve; footprint overlaps go to the lower id)
     received     (c,) f8    light received (BFA estimate, W)
+    reflected    (c,) f8    ... and reflected: times the members' mean reflectance (W)
     per_light    (m,c) f8   light each of the scene's lights sends each cluster (BFA, W)
     lights       (m,c) bool the lights each cluster keeps (:func:`relevant_lights`)
     exchanged    (c,) f8    flux exchanged with the other clusters (W)
@@ -349,6 +350,7 @@ class Split:
     footprints: list
     neighbours: list
     received: np.ndarray
+    reflected: np.ndarray
     exchanged: np.ndarray
     per_light: np.ndarray
     lights: np.ndarray
@@ -446,7 +448,8 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
         if not strong.any():
             sp = Split(env=env, label=label, box_min=lo, box_max=hi, footprints=fps,
                        neighbours=[sorted(x) for x in neigh], received=received,
-                       exchanged=exch.sum(1), per_light=per_light, lights=keep,
+                       reflected=rho_k * received, exchanged=exch.sum(1),
+                       per_light=per_light, lights=keep,
                        merges=merges, tau=tau)
             return replace(sp, solve_group=pack_groups(sp))
         s_ = np.flatnonzero(strong)
@@ -457,12 +460,12 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
     raise SolverError("localisation did not settle: too many cluster merges")
 
 
-def one_piece(sp: Split, scene: SolverScene, phi: float) -> str | None:
+def one_piece(sp: Split, phi: float) -> str | None:
     """Why the scene split as ``sp`` is better solved in one piece, or None. A scene of
     one cluster gains from localisation only the links between the cluster and its
     environment, and pays for its coupling rounds; when the cluster's reflected light
-    (its BFA estimate, ``received`` times its mean reflectance) is at least
-    :data:`ONE_PIECE_SHARE` of the scene's light ``phi`` (W), every round is re-solved at
+    (``sp.reflected``, a BFA estimate) is at least :data:`ONE_PIECE_SHARE` of the
+    scene's light ``phi`` (W), every round is re-solved at
     the first solve's accuracy (:func:`round_settings`) and costs about as much as the
     first solves: the DRAFT Cornell box (the two boxes one cluster, 24 % of the light in
     the closed room) took 9.4 s localised against 4.5 s in one piece. A chair on a floor
@@ -470,10 +473,7 @@ def one_piece(sp: Split, scene: SolverScene, phi: float) -> str | None:
     (a nested level's light is its caller's)."""
     if sp.n_clusters != 1:
         return None
-    rows = np.flatnonzero(sp.label == 0)
-    _, area = normals_areas(scene.triangles[rows])
-    rho = float((scene.rho[rows].max(1) * area).sum() / max(float(area.sum()), 1e-300))
-    share = rho * float(sp.received[0]) / max(phi, 1e-300)
+    share = float(sp.reflected[0]) / max(phi, 1e-300)
     if share < ONE_PIECE_SHARE:
         return None
     return (f"the scene's only cluster, reflecting about {100 * share:.0f} % of its light: "
@@ -530,6 +530,7 @@ def pack(sp: Split, tri: np.ndarray) -> Split:
     return replace(sp, label=label, box_min=lo, box_max=hi, footprints=fps,
                    neighbours=[sorted(x - {i}) for i, x in enumerate(neigh)],
                    received=np.bincount(groups, sp.received, minlength=g),
+                   reflected=np.bincount(groups, sp.reflected, minlength=g),
                    exchanged=np.bincount(groups, sp.exchanged, minlength=g),
                    per_light=total(sp.per_light), lights=total(sp.lights) > 0,
                    merges=sp.merges + [f"{c - g} small cluster(s) solved with a neighbour"],
@@ -1155,7 +1156,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     if sp is None or sp.n_clusters == 0:
         return _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
                       occluders=occluders)
-    why = one_piece(sp, scene, ctx.phi) if depth == ctx.settings.recursion_depth else None
+    why = one_piece(sp, ctx.phi) if depth == ctx.settings.recursion_depth else None
     if why is not None:
         t_split = time.perf_counter() - t0
         res = _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
@@ -1858,7 +1859,7 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
         if not ((~env & recv).any() and (env & recv).any()):
             return
         sp = split(sc, env, settings, phi, cast)
-        whole = one_piece(sp, sc, phi) if depth == 0 else None
+        whole = one_piece(sp, phi) if depth == 0 else None
         groups = sp.solve_group
         size = sp.sizes
         ids = []
