@@ -470,7 +470,8 @@ def one_piece(sp: Split, phi: float) -> str | None:
     first solves: the DRAFT Cornell box (the two boxes one cluster, 24 % of the light in
     the closed room) took 9.4 s localised against 4.5 s in one piece. A chair on a floor
     (0.4 %) or an office (8 %) is still localised. Applied to the scene's top level only
-    (a nested level's light is its caller's)."""
+    (a nested level's light is its caller's), and only with coupling (without, there are
+    no rounds, and the thesis's uncoupled method is what is asked for)."""
     if sp.n_clusters != 1:
         return None
     share = float(sp.reflected[0]) / max(phi, 1e-300)
@@ -1156,7 +1157,8 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     if sp is None or sp.n_clusters == 0:
         return _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
                       occluders=occluders)
-    why = one_piece(sp, ctx.phi) if depth == ctx.settings.recursion_depth else None
+    why = (one_piece(sp, ctx.phi)
+           if depth == ctx.settings.recursion_depth and ctx.settings.coupling else None)
     if why is not None:
         t_split = time.perf_counter() - t0
         res = _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
@@ -1859,7 +1861,7 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
         if not ((~env & recv).any() and (env & recv).any()):
             return
         sp = split(sc, env, settings, phi, cast)
-        whole = one_piece(sp, phi) if depth == 0 else None
+        whole = one_piece(sp, phi) if depth == 0 and settings.coupling else None
         groups = sp.solve_group
         size = sp.sizes
         ids = []

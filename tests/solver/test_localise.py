@@ -305,7 +305,8 @@ def test_a_scene_of_one_bright_cluster_is_solved_in_one_piece():
     its light (BFA): their coupling rounds would each cost about what the first solves
     did (9.4 s localised against 4.5 s in one piece at DRAFT), so the localised bake
     solves the scene in one piece -- the hierarchical solve -- and says
-    why, and the preview shows the cluster as not detached. A chair on a floor (0.4 %
+    why, and the preview shows the cluster as not detached; without coupling (the
+    thesis's method, asked for to compare) it is localised. A chair on a floor (0.4 %
     of the light) is detached."""
     import solver.localise as L
     from scenes.cornell import cornell_box
@@ -325,6 +326,10 @@ def test_a_scene_of_one_bright_cluster_is_solved_in_one_piece():
                                rtol=1e-12, atol=1e-15)
     (c,) = L.preview(scene, st)
     assert c["status"] == "one piece" and c["why"] == why
+    # the thesis's uncoupled method has no rounds to save: asked for, it is localised
+    bare = replace(st, coupling=False)
+    assert solve_localised(scene, bare).report["counts"]["clusters"] == 1
+    assert L.preview(scene, bare)[0]["status"] == "detached"
     chair, _ = to_solver_scene(chairs_scene(1, seed=1))
     (c,) = L.preview(chair, st)
     assert c["status"] == "detached"
