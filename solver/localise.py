@@ -460,19 +460,19 @@ def split(scene: SolverScene, env: np.ndarray, settings: SolverSettings,
     raise SolverError("localisation did not settle: too many cluster merges")
 
 
-def one_piece(sp: Split, phi: float) -> str | None:
+def one_piece(sp: Split, phi: float, settings: SolverSettings, top: bool) -> str | None:
     """Why the scene split as ``sp`` is better solved in one piece, or None. A scene of
     one cluster gains from localisation only the links between the cluster and its
     environment, and pays for its coupling rounds; when the cluster's reflected light
-    (``sp.reflected``, a BFA estimate) is at least :data:`ONE_PIECE_SHARE` of the
-    scene's light ``phi`` (W), every round is re-solved at
-    the first solve's accuracy (:func:`round_settings`) and costs about as much as the
-    first solves: the DRAFT Cornell box (the two boxes one cluster, 24 % of the light in
-    the closed room) took 9.4 s localised against 4.5 s in one piece. A chair on a floor
-    (0.4 %) or an office (8 %) is still localised. Applied to the scene's top level only
-    (a nested level's light is its caller's), and only with coupling (without, there are
-    no rounds, and the thesis's uncoupled method is what is asked for)."""
-    if sp.n_clusters != 1:
+    (``sp.reflected``, a BFA estimate) is at least :data:`ONE_PIECE_SHARE` of the scene's
+    light ``phi`` (W), every round is re-solved at the first solve's accuracy
+    (:func:`round_settings`) and costs about as much as the first solves: the DRAFT
+    Cornell box (the two boxes one cluster, 24 % of the light in the closed room) took
+    9.4 s localised against 4.5 s in one piece. A chair on a floor (0.4 %) or an office
+    (8 %) is still localised. Only for the scene's ``top`` level (a nested level's light
+    is its caller's), and only with ``settings.coupling`` (without, there are no rounds,
+    and the thesis's uncoupled method is what is asked for)."""
+    if not (top and settings.coupling) or sp is None or sp.n_clusters != 1:
         return None
     share = float(sp.reflected[0]) / max(phi, 1e-300)
     if share < ONE_PIECE_SHARE:
@@ -1154,16 +1154,13 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     recv_env = env & recv
     sp = (split(scene, env, ctx.settings, ctx.phi, cast_on)
           if objects.any() and recv_env.any() else None)
-    if sp is None or sp.n_clusters == 0:
-        return _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
-                      occluders=occluders)
-    why = (one_piece(sp, ctx.phi)
-           if depth == ctx.settings.recursion_depth and ctx.settings.coupling else None)
-    if why is not None:
+    why = one_piece(sp, ctx.phi, ctx.settings, top=depth == ctx.settings.recursion_depth)
+    if sp is None or sp.n_clusters == 0 or why is not None:
         t_split = time.perf_counter() - t0
         res = _plain(scene, ctx, recv, objects, name, recv & reads, head=head,
                      occluders=occluders)
-        res.node.update(one_piece=why, split_seconds=t_split)
+        if why is not None:
+            res.node.update(one_piece=why, split_seconds=t_split)
         return res
     sp = pack(sp, scene.triangles)   # small clusters: one solve with a neighbour
                                      # (sp.solve_group)
@@ -1861,7 +1858,7 @@ def preview(scene: SolverScene, settings: SolverSettings | None = None) -> list[
         if not ((~env & recv).any() and (env & recv).any()):
             return
         sp = split(sc, env, settings, phi, cast)
-        whole = one_piece(sp, phi) if depth == 0 and settings.coupling else None
+        whole = one_piece(sp, phi, settings, top=depth == 0)
         groups = sp.solve_group
         size = sp.sizes
         ids = []

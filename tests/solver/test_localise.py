@@ -312,8 +312,9 @@ def test_a_scene_of_one_bright_cluster_is_solved_in_one_piece():
     from scenes.cornell import cornell_box
     scene, _ = to_solver_scene(cornell_box(4))
     st = SolverSettings.preset("DRAFT")
+    ref = L.scene_reference(scene)
     sp = L.split(scene, L.environment_mask(scene.triangles, scene.object_id, scene.role),
-                 st, L.scene_reference(scene).b_ref * L.scene_reference(scene).area, None)
+                 st, ref.b_ref * ref.area, None)
     assert sp.n_clusters == 1
     loc = solve_localised(scene, st)
     top = loc.report["hierarchy"]
