@@ -194,7 +194,23 @@ def triangle_bary(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
 
 
 def point_keys(region: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Exact identity of points (k,3) within regions (k,): a void view of their bytes, for
-    np.unique (a corner shared by several triangles of one region is one point)."""
-    rows = np.ascontiguousarray(np.concatenate([region[:, None].astype(np.float64), pts], 1))
-    return rows.view(np.dtype((np.void, 32))).ravel()
+    """Exact identity of points (k,3) within regions (k,) -- or (k,m): several columns
+    that together name the surface --: a void view of their bytes, for np.unique (a
+    corner shared by several triangles of one region is one point)."""
+    region = np.asarray(region, np.float64)
+    region = region[:, None] if region.ndim == 1 else region
+    rows = np.ascontiguousarray(np.concatenate([region, pts], 1))
+    return rows.view(np.dtype((np.void, 8 * rows.shape[1]))).ravel()
+
+
+def distinct_points(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct points among ``keys`` (:func:`point_keys`): (rows (d,) of their first
+    occurrences, in input order; back (k,) each point's place among them), so that
+    ``values(rows)[back]`` evaluates each distinct point once. Input order, not the keys'
+    byte order: a gather's sampling then does not depend on the coordinates' bit
+    patterns (the same bake at every scene scale)."""
+    _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return first[order], rank[inv.ravel()]

@@ -136,8 +136,8 @@ from .cluster import environment_mask, overlap_pairs
 from .detach import detach as cut
 from .errors import Cancelled, SolverError
 from .footprint import footprint_on_plane, light_vertices
-from .geometry import (box_distance, normals_areas, points_at, radii, sample_bary, subdivide,
-                       triangle_bary)
+from .geometry import (box_distance, distinct_points, normals_areas, point_keys, points_at,
+                       radii, sample_bary, subdivide, triangle_bary)
 from . import lod
 from .lights import intensity, radiance, shape_area, sun_irradiance
 from .scene import CLUSTER, ENVIRONMENT, SUN, Lights, SolverScene
@@ -173,6 +173,8 @@ PACK_RATIO = 0.1         # a cluster with at most this fraction of its
                          # largest neighbour's triangles is solved with it (pack_groups)
 ONE_PIECE_SHARE = ROUND_NOISE ** 2  # a scene of one cluster reflecting this much of its
                          # light is solved in one piece (one_piece)
+NORMAL_KEY = 2.0 ** 30   # full-resolution corners whose unit normals agree to 1 / this are
+                         # one point of a LOD cluster's gather (_full_resolution_gather)
 
 
 # ---------------------------------------------------------------------------- sub-scenes
@@ -1641,18 +1643,25 @@ def _full_resolution_gather(r: _Result, occ: Occluders, tri: np.ndarray, bary: n
     ``s_row`` (k,), barycentric ``s_bary`` (k,3)), against the occluders ``occ`` (the
     sub-scene's with the full-resolution members in place of the stand-in).
 
-    Each point becomes an extra element below its leaf (a copy of the hierarchy with k
-    childless rows appended: the point's triangle, normal and centre, the leaf as
-    parent), so that :class:`~solver.final_gather.FinalGather` collects the leaf's and
-    its ancestors' links at the point, as it does for an output point of the stand-in."""
+    Each distinct point (a corner shared by coplanar triangles is one) becomes an extra
+    element below its leaf (a copy of the hierarchy with a childless row per point
+    appended: the point's triangle, normal and centre, the leaf as parent), so that
+    :class:`~solver.final_gather.FinalGather` collects the leaf's and its ancestors'
+    links at the point, as it does for an output point of the stand-in."""
     t0 = time.perf_counter()
+    nrm, area = normals_areas(tri)
+    # a corner shared by coplanar triangles is one point (as Solution.irradiance counts
+    # them): the same position and, to NORMAL_KEY, the same normal
+    sel, back = distinct_points(point_keys(np.round(nrm * NORMAL_KEY),
+                                           np.einsum("kc,kcx->kx", bary, tri)))
+    tri, bary, s_row, s_bary, nrm, area = (a[sel] for a in (tri, bary, s_row, s_bary, nrm,
+                                                            area))
     sol = r.solution
     H = sol.hierarchy
     x = np.einsum("kc,kcx->kx", s_bary, sol.scene.triangles[s_row])
     root, rb = _locate_in_roots(sol, s_row, x)
     leaf = sol.gather.leaf_of(root, rb)
     k = len(tri)
-    nrm, area = normals_areas(tri)
     H2 = object.__new__(Hierarchy)
     H2.__dict__.update(H.__dict__)
     centre = tri.mean(1)
@@ -1672,7 +1681,7 @@ def _full_resolution_gather(r: _Result, occ: Occluders, tri: np.ndarray, bary: n
     counts["rays"] += occ.rays - rays0
     if "counts" in r.node:
         r.node["counts"]["rays"] += occ.rays - rays0
-    return E
+    return E[back]
 
 
 def _locate_in_roots(sol, s_row: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -19,7 +19,8 @@ import numpy as np
 
 from .errors import SolverError
 from .final_gather import FinalGather
-from .geometry import normals_areas, point_keys, points_at, sample_bary, triangle_bary
+from .geometry import (distinct_points, normals_areas, point_keys, points_at, sample_bary,
+                       triangle_bary)
 from .gather import solve_system
 from .hierarchy import Hierarchy
 from .lights import area_emitters, power
@@ -112,17 +113,11 @@ class Solution:
         t0 = time.perf_counter()
         rays0 = self.gather.occ.rays
         x = np.einsum("kc,kcx->kx", bary, self.hierarchy.tri[root])
-        keys = point_keys(self.root_region[root], x)
-        _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
-        # evaluate in input order (not the keys' byte order), so that the sampling does not
-        # depend on the coordinates' bit patterns: the same bake at every scene scale
-        order = np.argsort(first)
-        rank = np.empty_like(order)
-        rank[order] = np.arange(len(order))
-        H = self.gather.irradiance(root[first[order]], bary[first[order]])[rank[inv]]
+        sel, back = distinct_points(point_keys(self.root_region[root], x))
+        H = self.gather.irradiance(root[sel], bary[sel])[back]
         phases, counts = self.report["phases"], self.report["counts"]
         phases["evaluate"] = phases.get("evaluate", 0.0) + time.perf_counter() - t0
-        counts["evaluated_points"] = counts.get("evaluated_points", 0) + len(first)
+        counts["evaluated_points"] = counts.get("evaluated_points", 0) + len(sel)
         counts["rays"] += self.gather.occ.rays - rays0
         return H
 
