@@ -141,6 +141,26 @@ def test_locating_corners_by_the_grid_is_locating_them_against_every_root(monkey
     np.testing.assert_allclose(back[inside], tris[inside], atol=1e-9)
 
 
+def test_distinct_points_are_gathered_once_in_input_order():
+    """A point shared within its surface is one point (the final gather's unit: a corner of
+    several triangles of a region, or of a LOD cluster's coplanar full-resolution
+    triangles, keyed by their normal): the distinct ones come in the order they first
+    occur, whatever their coordinates' bytes, and map back to every occurrence."""
+    from solver.geometry import distinct_points, point_keys
+    pts = np.array([[1.0, 0, 0], [0, 1, 0], [1, 0, 0], [0, 0, -1], [0, 1, 0], [1, 0, 0]])
+    region = np.array([3, 3, 3, 3, 3, 0])      # the last point lies on another surface
+    sel, back = distinct_points(point_keys(region, pts))
+    np.testing.assert_array_equal(sel, [0, 1, 3, 5])
+    np.testing.assert_array_equal(back, [0, 1, 0, 2, 1, 3])
+    # several key columns: the same position with another normal is another point
+    normal = np.tile([0.0, 0, 1], (6, 1))
+    normal[2] = [0.0, 1, 0]
+    sel, back = distinct_points(point_keys(normal, pts))
+    np.testing.assert_array_equal(sel, [0, 1, 2, 3])
+    np.testing.assert_array_equal(back, [0, 1, 2, 3, 1, 0])
+    assert distinct_points(point_keys(np.zeros(0), np.zeros((0, 3))))[0].shape == (0,)
+
+
 def test_a_shadow_is_the_same_at_a_millimetre_and_ten_kilometres():
     ref = solve(_shadow_scene(1.0), SolverSettings.preset("DRAFT")).corner_values()
     centre = ref[..., 0].reshape(-1)[np.argmin((_shadow_scene(1.0).triangles.reshape(-1, 3)[:, :2] ** 2).sum(1))]
