@@ -1651,8 +1651,9 @@ def _full_resolution_gather(r: _Result, occ: Occluders, tri: np.ndarray, bary: n
     t0 = time.perf_counter()
     nrm, area = normals_areas(tri)
     # a corner shared by coplanar triangles is one point (as Solution.irradiance counts
-    # them): the same position and, to NORMAL_KEY, the same normal
-    sel, back = distinct_points(point_keys(np.round(nrm * NORMAL_KEY),
+    # them): the same position and, to NORMAL_KEY, the same normal (+ 0.0: a rounded -0.0
+    # is 0.0, byte for byte)
+    sel, back = distinct_points(point_keys(np.round(nrm * NORMAL_KEY) + 0.0,
                                            np.einsum("kc,kcx->kx", bary, tri)))
     tri, bary, s_row, s_bary, nrm, area = (a[sel] for a in (tri, bary, s_row, s_bary, nrm,
                                                             area))
