@@ -92,8 +92,13 @@ def _bake_one(path: str | None, out_path: str, args) -> dict:
 def run(argv: list[str]) -> int:
     """Entry point for ``--command radiosity_bake``; returns the process exit code."""
     parser = _parser()
+    argv = list(argv)
+    # Blender hands the command everything after its name, the ``--`` of the documented
+    # usage included; to argparse a leading ``--`` would make every option an input file
+    if argv[:1] == ["--"]:
+        argv = argv[1:]
     try:
-        args = parser.parse_args(list(argv))
+        args = parser.parse_args(argv)
     except SystemExit as e:  # argparse already printed the reason
         return 0 if e.code == 0 else 2
     inputs = [os.path.abspath(p) for p in args.inputs] or [None]

@@ -18,10 +18,6 @@ def _sha(path) -> str:
     return hashlib.sha256(open(path, "rb").read()).hexdigest()
 
 
-
-
-
-
 def _save_scene(path, lit=True, name="Floor"):
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2)
@@ -75,7 +71,8 @@ def test_cli_bakes_a_saved_file(addon, clean_scene, tmp_path, solver):
     _save_scene(src)
     before = _sha(src)
     out = tmp_path / "out" / "baked.blend"
-    code = _cli(addon).run(["--quality", "DRAFT", str(src), "--output", str(out),
+    # as Blender calls it: everything after the command's name, the usage's "--" included
+    code = _cli(addon).run(["--", "--quality", "DRAFT", str(src), "--output", str(out),
                             "--report", str(tmp_path / "r.json")])
     assert code == 0
     assert _sha(src) == before  # the input is not touched
