@@ -14,7 +14,8 @@
 - a black world, and Cycles as the render engine.
 
 Blender 5.0 names checked with ``bpy.types.<Kind>Light.bl_rna.properties``: ``normalize``
-exists on every light type; ``use_soft_falloff`` only on point and spot lights.
+exists on every light type; ``use_soft_falloff`` only on point and spot lights. Blender 4.2
+and 4.3 have neither ``exposure`` nor ``normalize`` (checked on 4.3.2).
 """
 from __future__ import annotations
 
@@ -94,8 +95,16 @@ def make_light(name: str, row: dict) -> bpy.types.Object:
     la = bpy.data.lights.new(name, kind)
     la.energy = float(r["energy"])
     la.color = tuple(map(float, r["color"]))
-    la.exposure = float(r["exposure"])
-    la.normalize = bool(r["normalize"])
+    # exposure and normalize are Blender 4.4+: before, a light's power is scaled by
+    # 2^exposure through its energy, and every light is normalised
+    if hasattr(la, "exposure"):
+        la.exposure = float(r["exposure"])
+    else:
+        la.energy *= 2.0 ** float(r["exposure"])
+    if hasattr(la, "normalize"):
+        la.normalize = bool(r["normalize"])
+    elif not r["normalize"]:
+        raise ValueError(f"{name}: Blender {bpy.app.version_string} has no unnormalised lights")
     if kind in ("POINT", "SPOT"):
         la.shadow_soft_size = float(r["radius"])
         la.use_soft_falloff = bool(r["soft_falloff"])
