@@ -162,7 +162,7 @@ class FinalGather:
 
     def transfer(self, root: np.ndarray, bary: np.ndarray, sink,
                  link_visibility=False, descend=1.0, analytic=True,
-                 spread: np.ndarray | None = None) -> np.ndarray:
+                 spread: np.ndarray | None = None, phase: str = "evaluate") -> np.ndarray:
         """The final gather as weights, independent of the radiosities. For points (root
         rows (k,), barycentrics (k,3)) calls ``sink(point (m,), source element (m,), F V
         (m,))`` batch by batch -- F the exact form factor from the point times the link's
@@ -180,7 +180,9 @@ class FinalGather:
         the direct light's visibility is then the element's mean, as a link's own rays
         measure it (the leaves' gather: a leaf at the minimum area across a shadow edge
         must radiate its mean direct light, as the analytic lights' is, not its centre's;
-        the bounced light varies slowly enough for the centre to stand for the leaf)."""
+        the bounced light varies slowly enough for the centre to stand for the leaf).
+        ``phase``: the solve's phase its progress reports (the leaves' gather is part of
+        'solve')."""
         H = self.H
         k = len(root)
         out = np.zeros((k, 3))
@@ -295,7 +297,8 @@ class FinalGather:
 
         def poll(i):
             if self.tick is not None:  # progress, and the caller's cancel check
-                self.tick("evaluate", i * BATCH_PAIRS / max(total, 1), "final gather")
+                self.tick(phase, i * BATCH_PAIRS / max(total, 1),
+                          "final gather" if phase == "evaluate" else "gathering at the leaves")
 
         for pp, q, fv in ordered_map(batch, range(0, total, BATCH_PAIRS), self.threads, poll,
                                      self.occ):

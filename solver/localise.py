@@ -554,20 +554,44 @@ class _Context:
     progress: object
     threads: int
     cancelled: threading.Event = field(default_factory=threading.Event)
+    fraction: float = 0.0     # of the 'solve' phase, as :meth:`poll` last reported it
 
     def check(self):
         if self.cancelled.is_set():
             raise Cancelled("cancelled")
 
-    def poll(self, message: str, fraction: float = 0.0) -> None:
+    def cancel_requested(self) -> bool:
+        """Whether the user asked to stop (main thread only, as :meth:`poll`)."""
+        if self.cancel is not None and not in_worker() and self.cancel():
+            self.cancelled.set()
+        return self.cancelled.is_set()
+
+    def poll(self, message: str, fraction: float = 0.0, phase: str = "solve") -> None:
         """Main thread only: the user's callbacks are not thread-safe (Blender's)."""
         if in_worker():
             return
-        if self.cancel is not None and self.cancel():
-            self.cancelled.set()
+        self.cancel_requested()
+        if phase == "solve":
+            self.fraction = fraction
         if self.progress is not None:
-            self.progress("solve", fraction, message)
+            self.progress(phase, fraction, message)
         self.check()
+
+    def relay(self, name: str):
+        """The progress callback of a sub-solve that runs on the main thread (the
+        environment's, or the scene's when it is solved in one piece): the scene's own
+        solve (``name`` 'scene') reports its phases as they are, as a HIERARCHICAL solve
+        does; any other reports its phase and fraction in the message, at the 'solve'
+        phase's fraction :meth:`poll` reported last. (Without it a scene solved in one piece showed 'solve'
+        at its start for the whole bake, and heard a cancel only when it was done.)"""
+        if self.progress is None:
+            return None
+        if name == "scene":
+            return self.progress
+
+        def relayed(phase, fraction, message=""):
+            self.progress("solve", self.fraction, f"{name}: {phase} {100 * fraction:.0f}%")
+        return relayed
 
 
 @dataclass
@@ -665,8 +689,12 @@ def _plain(scene: SolverScene, ctx: _Context, own: np.ndarray, objects: np.ndarr
                        node=dict(name=name, kind="solve", surfaces=0, seconds=0.0),
                        fixed=_no_fixed)
     st = ctx.settings if lit is None else round_settings(ctx.settings, share)
-    sol = solve(scene, st, cancel=ctx.cancelled.is_set, reference=ctx.ref,
-                checks=False, lit=lit, occluders=occluders)
+    # on the main thread the user's callbacks reach the solve's batches (its progress and
+    # cancel checks); a worker's solve stops when the main thread has seen a cancel
+    main = not in_worker()
+    sol = solve(scene, st, progress=ctx.relay(name) if main else None,
+                cancel=ctx.cancel_requested if main else ctx.cancelled.is_set,
+                reference=ctx.ref, checks=False, lit=lit, occluders=occluders)
     H = np.zeros((n, 3, 3))
     read = own if corners is None else corners
     H[read] = np.pi * sol.corner_values("IRRADIANCE", np.flatnonzero(read))
@@ -1170,6 +1198,7 @@ def _solve_level(scene: SolverScene, env: np.ndarray, depth: int, ctx: _Context,
     c, label = sp.n_clusters, sp.label
 
     # detach: cut the footprints out of the environment's receiving regions
+    ctx.poll(f"{name}: {c} clusters, cutting their footprints", phase="localise")
     t1 = time.perf_counter()
     er = np.flatnonzero(recv_env)
     group = _groups(scene)
@@ -1777,7 +1806,7 @@ def solve_localised(scene: SolverScene, settings: SolverSettings | None = None,
         raise SolverError("the lights and emitters of the scene emit no light")
     ctx = _Context(settings=settings, ref=ref, phi=ref.b_ref * ref.area, cancel=cancel,
                    progress=progress, threads=max(1, int(settings.threads)))
-    ctx.poll("clustering")
+    ctx.poll("clustering", phase="cluster")
     env = environment_mask(scene.triangles, scene.object_id, scene.role)
     # the environment found by the rule is environment in every part from here on
     work = replace(scene, role=np.where(env, ENVIRONMENT, scene.role).astype(np.int8))

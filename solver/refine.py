@@ -669,3 +669,12 @@ class Cancellation:
             raise Cancelled(f"cancelled during {phase}")
         if self.progress is not None and fraction >= 0:
             self.progress(phase, fraction, message)
+
+    def within(self, phase: str, fraction: float, prefix: str):
+        """A tick for work done inside another phase's step (a multigrid pass's solve, in
+        the refinement): it reports ``phase`` at ``fraction``, its own message after
+        ``prefix``, so that the caller's progress does not jump ahead to that work's own
+        phase and stand there while the step goes on."""
+        def tick(_phase: str, frac: float = -1.0, message: str = "") -> None:
+            self(phase, fraction if frac >= 0 else -1.0, f"{prefix}{message}")
+        return tick

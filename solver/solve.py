@@ -346,14 +346,14 @@ def _leaf_gather(H: Hierarchy, gather: FinalGather, settings: SolverSettings, ti
     # points mostly inside, says nothing there.
     gather.transfer(root, bary, lambda pp, q, fv: parts.append((pp, q, fv)),
                     link_visibility=~part[owner], descend=LEAF_DESCEND, analytic=False,
-                    spread=np.where(part[owner], -1, leaves[owner]))
+                    spread=np.where(part[owner], -1, leaves[owner]), phase="solve")
     pp, q, fv = (np.concatenate([p[i] for p in parts]) if parts else np.zeros(0, np.int64)
                  for i in range(3))
     keep = fv > 0
     links = Links(recv=leaves[owner[pp[keep]]], src=q[keep].astype(np.int64),
                   F=fv[keep], kernel=np.zeros(int(keep.sum())))
     return solve_system(H, links, Hd, settings.residual_tolerance, settings.max_iterations,
-                        tick)
+                        tick.within("solve", 1.0, "after the leaves' gather: "))
 
 
 def level_occluders(scene: SolverScene) -> Occluders:
@@ -480,15 +480,16 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
     def pad(a):
         return np.concatenate([a, np.zeros((H.n - len(a), 3))])
 
-    tick("solve", 0.0, "gathering")
+    # the solves between refinement passes are part of the refinement (its progress)
+    n_passes = settings.multigrid_passes + LAZY_LINK_PASSES
     Ht, iters, resid = solve_system(H, ref.links, pad(Hd_elems), settings.residual_tolerance,
-                                    settings.max_iterations, tick)
+                                    settings.max_iterations,
+                                    tick.within("link", 0.5 / (n_passes + 1), "gathering: "))
     total_iters = iters
     clock.lap("solve")
     # Multigrid passes re-refine the links against the solved B (§3.6); lazy linking (§3.4)
     # goes on until no root has newly become a bright source — a ceiling lit only by
     # bounced light is dark after pass 0 and becomes bright one bounce later.
-    n_passes = settings.multigrid_passes + LAZY_LINK_PASSES
     root_src = np.concatenate([src, np.full(len(v_tri), -1, np.int64)])
     root_lit = np.zeros(nr)
     if lit is not None:
@@ -511,9 +512,9 @@ def solve(scene: SolverScene, settings: SolverSettings | None = None, progress=N
         ref.refine_pairs(np.concatenate([p, p2]), np.concatenate([q, q2]),
                          np.concatenate([ref.facing(p, q), code2]))
         clock.lap("link")
-        Ht, iters, resid = solve_system(H, ref.links, pad(Hd_elems),
-                                        settings.residual_tolerance, settings.max_iterations,
-                                        tick)
+        Ht, iters, resid = solve_system(
+            H, ref.links, pad(Hd_elems), settings.residual_tolerance, settings.max_iterations,
+            tick.within("link", (it + 1.5) / (n_passes + 1), f"pass {it + 1}, gathering: "))
         total_iters += iters
         clock.lap("solve")
 
