@@ -6,6 +6,8 @@
 #   make test    build, then the whole test suite
 #   make demo    build, then scripts/demo.py (writes out/demo.blend, out/demo_report.json, out/demo.png)
 #   make bench   build, then every benchmarks/*.py (repository root on PYTHONPATH)
+#   make blender a real Blender 4.2+ executable for the tests that need one
+#                (scripts/blender_binary.sh; without it those tests skip)
 #   make clean   remove dist/, wheels/, out/ (keeps .venv and the wheel cache)
 
 PYTHON      ?= python3.11
@@ -15,9 +17,13 @@ WHEEL_CACHE ?= $(or $(RADIOSITY_WHEEL_CACHE),$(HOME)/.cache/radiosity-baker/whee
 export RADIOSITY_WHEEL_CACHE := $(WHEEL_CACHE)
 
 VPY   := $(VENV)/bin/python
+# the executable `make blender` made where the machine had none of its own (a chroot's):
+# `make test` hands it to the tests as $BLENDER unless that is set (they take $BLENDER,
+# else `blender` on PATH)
+BLENDER_WRAPPER := $(or $(RADIOSITY_CACHE),$(HOME)/.cache/radiosity-baker)/bin/blender
 STAMP := $(VENV)/.radiosity-installed
 
-.PHONY: venv build test demo bench clean
+.PHONY: venv build test demo bench blender clean
 
 venv: $(STAMP)
 
@@ -38,6 +44,8 @@ build: venv
 	$(VPY) scripts/build_extension.py
 
 test: build
+	@if [ -z "$$BLENDER" ] && [ -x "$(BLENDER_WRAPPER)" ]; then \
+		export BLENDER="$(BLENDER_WRAPPER)"; fi; \
 	$(VPY) -m pytest tests -q
 
 demo: build
@@ -50,6 +58,9 @@ bench: build
 		echo "== $$f"; PYTHONPATH="$(CURDIR)$${PYTHONPATH:+:$$PYTHONPATH}" $(VPY) "$$f"; \
 	done; \
 	[ $$found = 1 ] || { echo "bench: no benchmarks/*.py found" >&2; exit 1; }
+
+blender:
+	scripts/blender_binary.sh
 
 clean:
 	rm -rf dist wheels out

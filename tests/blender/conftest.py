@@ -7,15 +7,25 @@
 - ``clean_scene`` (function): an empty scene via ``wm.read_homefile(use_empty=True)``, which
   keeps extensions enabled (``read_factory_settings`` would disable them).  Returns
   ``bpy.context.scene``.
+- ``blender`` (session): a real Blender 4.2+ executable (``$BLENDER``, else ``blender`` on
+  PATH; ``make blender`` provides one) with the built zip installed by Blender's own command
+  line into a private profile: a :class:`Blender` (``run(*args)``).
+  Skipped, with the reason, where there is none: the bpy module cannot run ``--command``
+  or open a window.
 """
 from __future__ import annotations
 
+import os
+import re
+import shutil
+import subprocess
 import sys
 
 import bpy
 import pytest
 
 rb_profile = sys.modules["rb_profile"]  # loaded by tests/conftest.py
+MIN_BLENDER = (4, 2)   # extensions and --command
 
 
 @pytest.fixture(scope="session")
@@ -55,6 +65,49 @@ def solver(addon):
 
     return importlib.import_module(f"{addon.__name__}.solver")
 
+
+def _blender_version(binary: str) -> tuple | None:
+    try:
+        out = subprocess.run([binary, "--version"], capture_output=True, text=True,
+                             timeout=120).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    m = re.search(r"Blender (\d+)\.(\d+)", out)
+    return (int(m.group(1)), int(m.group(2))) if m else None
+
+
+class Blender:
+    """A real Blender executable with a private profile (``env``)."""
+
+    def __init__(self, executable: str, env: dict):
+        self.executable, self.env = executable, env
+
+    def run(self, *args, timeout=900, background=True, wrap=()):
+        """Run it with ``args``: ``--background`` unless ``background`` is False; ``wrap``:
+        a command to run it under (``xvfb-run ...``)."""
+        return subprocess.run([*wrap, self.executable,
+                               *(["--background"] if background else []), *args],
+                              env=self.env, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="session")
+def blender(tmp_path_factory) -> Blender:
+    """A real Blender 4.2+ with the built zip installed by its own command line into a
+    private profile."""
+    binary = os.environ.get("BLENDER") or shutil.which("blender")
+    if not binary:
+        pytest.skip("no blender executable ($BLENDER or on PATH; `make blender` makes one); "
+                    "the bpy module tests cover the handler")
+    version = _blender_version(binary)
+    if version is None or version < MIN_BLENDER:
+        pytest.skip(f"{binary} is Blender {version}, older than 4.2 (extensions)")
+    root = tmp_path_factory.mktemp("blender-profile")
+    b = Blender(binary, dict(rb_profile.original_environ(), BLENDER_USER_RESOURCES=str(root),
+                             HOME=str(root)))
+    proc = b.run("--factory-startup", "--command", "extension", "install-file", "--repo",
+                 "user_default", "--enable", str(rb_profile.build_zip()), timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return b
 
 def snapshot() -> dict:
     """Everything a bake could leave behind: every data-block by name, every mesh's

@@ -1,32 +1,25 @@
-"""The real ``blender`` binary (4.2 or newer), where the machine has one: the built zip
-installed with Blender's own command line into a private profile, then a headless batch
-bake through ``--command radiosity_bake``. Skipped, with the reason, where there is no such
-binary (``$BLENDER`` or ``blender`` on PATH): the bpy-module tests (test_cli.py) run the
-same handler."""
+"""The real ``blender`` executable (4.2 or newer; the ``blender`` fixture): the built zip
+installed with Blender's own command line into a private profile, then headless batch
+bakes through ``--command radiosity_bake``, as a technical director runs them. Skipped,
+with the reason, where there is no such executable: the bpy-module tests (test_cli.py) run
+the same handler, but only a real Blender passes it its arguments (the usage's ``--``
+included)."""
 from __future__ import annotations
 
 import json
-import os
 import re
-import shutil
-import subprocess
-import sys
 
-import pytest
-
-rb_profile = sys.modules["rb_profile"]  # loaded by tests/conftest.py
-
-MIN_VERSION = (4, 2)
 SCENE_SCRIPT = """
 import bpy
 bpy.ops.wm.read_homefile(use_empty=True)
 bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2)
 bpy.context.object.name = "Floor"
-ld = bpy.data.lights.new("Lamp", 'POINT')
-ld.energy = 100.0
-ob = bpy.data.objects.new("Lamp", ld)
-ob.location = (0, 0, 2)
-bpy.context.scene.collection.objects.link(ob)
+if {lit}:
+    ld = bpy.data.lights.new("Lamp", 'POINT')
+    ld.energy = 100.0
+    ob = bpy.data.objects.new("Lamp", ld)
+    ob.location = (0, 0, 2)
+    bpy.context.scene.collection.objects.link(ob)
 bpy.ops.wm.save_as_mainfile(filepath=r"{path}")
 """
 CHECK_SCRIPT = """
@@ -40,55 +33,21 @@ sys.stdout.flush()
 """
 
 
-def _version(binary: str) -> tuple | None:
-    try:
-        out = subprocess.run([binary, "--version"], capture_output=True, text=True,
-                             timeout=120).stdout
-    except (OSError, subprocess.TimeoutExpired):
-        return None
-    m = re.search(r"Blender (\d+)\.(\d+)", out)
-    return (int(m.group(1)), int(m.group(2))) if m else None
-
-
-@pytest.fixture(scope="module")
-def blender(tmp_path_factory):
-    """(binary, environment with a private profile holding the installed extension)."""
-    binary = os.environ.get("BLENDER") or shutil.which("blender")
-    if not binary:
-        pytest.skip("no blender binary ($BLENDER or on PATH); the bpy module tests cover "
-                    "the handler")
-    version = _version(binary)
-    if version is None or version < MIN_VERSION:
-        pytest.skip(f"{binary} is Blender {version}, older than 4.2 (extensions)")
-    root = tmp_path_factory.mktemp("blender-profile")
-    env = dict(rb_profile.original_environ(), BLENDER_USER_RESOURCES=str(root),
-               HOME=str(root))
-    zip_path = rb_profile.build_zip()
-    proc = subprocess.run([binary, "--background", "--factory-startup", "--command",
-                           "extension", "install-file", "--repo", "user_default",
-                           "--enable", str(zip_path)],
-                          env=env, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return binary, env
-
-
-def _run(blender, *args, timeout=900):
-    binary, env = blender
-    return subprocess.run([binary, "--background", *args], env=env, capture_output=True,
-                          text=True, timeout=timeout)
+def _save(blender, path, lit=True):
+    proc = blender.run("--python-expr", SCENE_SCRIPT.format(path=path, lit=lit))
+    assert proc.returncode == 0 and path.is_file(), proc.stderr
 
 
 def test_batch_bake_with_the_real_binary(blender, tmp_path):
     scene = tmp_path / "scene.blend"
-    proc = _run(blender, "--python-expr", SCENE_SCRIPT.format(path=scene))
-    assert proc.returncode == 0 and scene.is_file(), proc.stderr
+    _save(blender, scene)
     out, report = tmp_path / "out.blend", tmp_path / "r.json"
-    proc = _run(blender, str(scene), "--command", "radiosity_bake", "--", "--output",
-                str(out), "--report", str(report), "--quality", "DRAFT")
+    proc = blender.run(str(scene), "--command", "radiosity_bake", "--", "--output",
+                       str(out), "--report", str(report), "--quality", "DRAFT")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     rep = json.loads(report.read_text())
     assert rep["counts"]["input_triangles"] == 72
-    proc = _run(blender, str(out), "--python-expr", CHECK_SCRIPT)
+    proc = blender.run(str(out), "--python-expr", CHECK_SCRIPT)
     line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("CHECK"))
     _, ok, n, lo, hi = line.split()
     assert ok == "True" and int(n) == 144 and float(lo) >= 0 and float(hi) > 0
@@ -96,8 +55,124 @@ def test_batch_bake_with_the_real_binary(blender, tmp_path):
 
 def test_batch_bake_fails_clearly_on_a_missing_file(blender, tmp_path):
     missing = tmp_path / "missing.blend"
-    proc = _run(blender, "--command", "radiosity_bake", "--", str(missing), "--output",
-                str(tmp_path / "o.blend"))
+    proc = blender.run("--command", "radiosity_bake", "--", str(missing), "--output",
+                       str(tmp_path / "o.blend"))
     assert proc.returncode != 0
     assert re.search(r"radiosity_bake: FAILED .*missing\.blend", proc.stderr)
     assert not (tmp_path / "o.blend").exists()
+
+
+def test_batch_bake_of_several_files_reports_each(blender, tmp_path):
+    """A night's batch: several files in one call; the one that cannot bake (no lights)
+    fails with its one line and is not written, the others are baked and saved, the exit
+    status says that one failed, and the report lists every file."""
+    srcs = [tmp_path / "a.blend", tmp_path / "dark.blend", tmp_path / "b.blend"]
+    for src in srcs:
+        _save(blender, src, lit=src.name != "dark.blend")
+    out, report = tmp_path / "baked", tmp_path / "r.json"
+    proc = blender.run("--command", "radiosity_bake", "--", *map(str, srcs), "--output-dir",
+                       str(out), "--report", str(report), "--quality", "DRAFT")
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    failed = [ln for ln in proc.stderr.splitlines() if ln.startswith("radiosity_bake: FAILED")]
+    assert len(failed) == 1 and "dark.blend" in failed[0] and "no lights" in failed[0]
+    assert sorted(p.name for p in out.iterdir()) == ["a.blend", "b.blend"]
+    doc = json.loads(report.read_text())
+    assert [(f["input"], f["ok"]) for f in doc["files"]] == [(str(s), s.name != "dark.blend")
+                                                            for s in srcs]
+    assert all(f["report"]["counts"]["input_triangles"] == 72 for f in doc["files"] if f["ok"])
+
+
+
+CORNELL_SCRIPT = """
+import sys, bpy
+sys.path.insert(0, r"{repo}")
+from scenes.blender_build import build
+from scenes.cornell import cornell_box
+bpy.ops.wm.read_homefile(use_empty=True)
+build(cornell_box(8))
+bpy.ops.wm.save_as_mainfile(filepath=r"{path}")
+"""
+# what the extension reads from the open file (its SolverScene's arrays) into ``path``,
+# run in either Blender
+SCENE_ARRAYS = """
+import dataclasses, importlib
+import bpy, numpy as np
+ex = importlib.import_module("bl_ext.user_default.radiosity_baker.blender.extract")
+s = ex.extract(bpy.context.evaluated_depsgraph_get(), bpy.context.scene).scene
+arrays = {f.name: np.asarray(getattr(s, f.name)) for f in dataclasses.fields(s)
+          if f.name != "lights" and getattr(s, f.name) is not None}
+arrays.update({"light_" + f.name: np.asarray(getattr(s.lights, f.name))
+               for f in dataclasses.fields(s.lights)})
+np.savez(path, **arrays)
+"""
+
+
+def _corner_colours():
+    import bpy
+    import numpy as np
+
+    out = {}
+    for ob in sorted(bpy.data.objects, key=lambda o: o.name):
+        if ob.type == 'MESH':
+            a = ob.data.color_attributes["Radiosity"]
+            c = np.empty(len(a.data) * 4, np.float32)
+            a.data.foreach_get("color", c)
+            out[ob.name] = c.reshape(-1, 4)[:, :3]
+    return out
+
+
+def _rms(a: dict, b: dict) -> float:
+    import numpy as np
+
+    x, y = np.concatenate(list(a.values())), np.concatenate(list(b.values()))
+    lit = y > 0.01 * y.max()
+    return float(np.sqrt(np.mean(((x - y)[lit] / y[lit]) ** 2)))
+
+
+def test_the_real_blender_bakes_what_the_bpy_module_bakes(blender, addon, clean_scene,
+                                                          tmp_path):
+    """The Cornell box made and baked in the real Blender (its own Python, numpy and
+    bundled wheels: Debian 13's Blender 4.3 runs Python 3.13 and numpy 2) against the bpy
+    module (Blender 5.0, Python 3.11, numpy 1.26) on the same file: the extension reads
+    the same scene from it, array for array, and the two bakes differ as two seeds of one
+    bake do, not more: the numpy builds round differently in the last bits, which changes
+    a ray budget somewhere (a HIERARCHICAL solve of this box: the same 10,294 elements and
+    189,562 links in both, 1,817,339 against 1,817,409 rays), and from there the random
+    draws are another seed's (measured: 1.75 % per corner, and 1.75 % between seeds 0 and
+    1), while each mesh's mean agrees within 1 % (measured: 0.4 %)."""
+    import bpy
+    import numpy as np
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[2]
+    scene, out = tmp_path / "cornell.blend", tmp_path / "baked.blend"
+    proc = blender.run("--python-expr", CORNELL_SCRIPT.format(repo=repo, path=scene))
+    assert proc.returncode == 0 and scene.is_file(), proc.stdout + proc.stderr
+    proc = blender.run(str(scene), "--python-expr",
+                       f"path = r'{tmp_path / 'theirs.npz'}'\n" + SCENE_ARRAYS)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = blender.run(str(scene), "--command", "radiosity_bake", "--", "--output", str(out),
+                       "--quality", "DRAFT")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    theirs = _corner_colours()
+    bpy.ops.wm.open_mainfile(filepath=str(scene))
+    exec(SCENE_ARRAYS, {"path": str(tmp_path / "ours.npz")})
+    a, b = np.load(tmp_path / "theirs.npz"), np.load(tmp_path / "ours.npz")
+    assert sorted(a.files) == sorted(b.files)
+    for k in a.files:
+        assert a[k].shape == b[k].shape and np.array_equal(a[k], b[k]), k
+    bpy.context.scene.radiosity.quality = 'DRAFT'
+    baked = {}
+    for seed in (0, 1):
+        bpy.context.scene.radiosity.seed = seed
+        assert bpy.ops.radiosity.bake() == {'FINISHED'}
+        baked[seed] = _corner_colours()
+    assert list(theirs) == list(baked[0]) and len(theirs) == 7
+    across, seeds = _rms(theirs, baked[0]), _rms(baked[1], baked[0])
+    means = {k: float(theirs[k].mean() / baked[0][k].mean() - 1) for k in theirs}
+    print(f"real Blender against the bpy module: per-corner RMS {across:.4f} (seed 1 against "
+          f"seed 0: {seeds:.4f}); per-mesh means", {k: round(v, 4) for k, v in means.items()})
+    assert across < 1.5 * seeds
+    assert max(map(abs, means.values())) < 0.01

@@ -1,0 +1,108 @@
+"""The artist's side in a real Blender window, under Xvfb: the Radiosity panels drawn in
+Render Properties, the modal bake started as the panel's button starts it, its progress
+shown while the interface keeps drawing, and Esc cancelling a second bake with nothing
+written. ``window_session.py`` drives Blender from a timer and writes what it observed;
+its screenshots (X screenshots of the display) are kept in the test's temporary folder.
+
+Needs the ``blender`` fixture's executable, a display (``$DISPLAY`` or ``xvfb-run``) and
+ImageMagick's ``import`` where Blender runs (``make blender`` provides all three);
+skipped, with the reason, without them. The bpy module has no window: in background
+mode there are no timers, no modal operators and no draw calls.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent.parent
+SCENE_SCRIPT = """
+import sys, bpy
+sys.path.insert(0, r"{repo}")
+from scenes.blender_build import build
+from scenes.cornell import cornell_box
+bpy.ops.wm.read_homefile(use_empty=True)
+build(cornell_box(16))
+bpy.context.scene.radiosity.quality = 'DRAFT'
+bpy.ops.wm.save_as_mainfile(filepath=r"{path}")
+"""
+HAS_IMPORT = "import shutil; print('IMPORT', shutil.which('import'))"
+PANELS = ("RADIOSITY_PT_bake", "RADIOSITY_PT_lights", "RADIOSITY_PT_objects",
+          "RADIOSITY_PT_quality", "RADIOSITY_PT_localisation", "RADIOSITY_PT_output",
+          "RADIOSITY_PT_last_bake")
+
+
+@pytest.fixture(scope="module")
+def session(blender, tmp_path_factory):
+    """What window_session.py observed (its JSON), the Cornell box baked at DRAFT."""
+    if os.environ.get("DISPLAY"):
+        wrap = ()
+    elif shutil.which("xvfb-run"):
+        # tall enough to show every Radiosity panel below the engine's in the maximised
+        # Properties editor
+        wrap = ("xvfb-run", "-a", "-s", "-screen 0 1280x1900x24")
+    else:
+        pytest.skip("no display: neither $DISPLAY nor xvfb-run")
+    probe = blender.run("--python-expr", HAS_IMPORT)
+    if "IMPORT None" in probe.stdout or "IMPORT" not in probe.stdout:
+        pytest.skip("no ImageMagick `import` where Blender runs (screenshots)")
+    tmp = tmp_path_factory.mktemp("window")
+    scene, result, shots = tmp / "cornell.blend", tmp / "result.json", tmp / "shots"
+    shots.mkdir()
+    proc = blender.run("--python-expr", SCENE_SCRIPT.format(repo=REPO, path=scene))
+    assert proc.returncode == 0 and scene.is_file(), proc.stdout + proc.stderr
+    proc = blender.run("--enable-event-simulate", str(scene), "--python",
+                       str(HERE / "window_session.py"), "--", str(result), str(shots),
+                       background=False, wrap=wrap)
+    assert result.is_file(), proc.stdout + proc.stderr
+    out = json.loads(result.read_text())
+    out["stderr"] = proc.stderr
+    print("window session screenshots:", *sorted(out["shots"].values()))
+    return out
+
+
+def test_the_session_ran_without_errors(session):
+    assert session["errors"] == []
+    # a panel whose draw fails prints its traceback (and Blender carries on)
+    assert "Traceback" not in session["stderr"], session["stderr"]
+
+
+def test_the_panels_are_drawn_in_render_properties(session):
+    idle = session["draws_idle"]
+    assert all(idle.get(p, 0) > 0 for p in PANELS), idle
+
+
+def test_the_modal_bake_shows_progress_and_the_interface_keeps_drawing(session):
+    assert session["invoke"] == ["RUNNING_MODAL"] and session["job_started"]
+    bake = session["bake"]
+    assert not bake["cancelled"] and bake["error"] is None
+    running = [(t, f) for t, f, _, r in session["progress"] if r]
+    # progress rises step by step while the job runs, and the panels redraw meanwhile
+    fractions = [f for _, f in running]
+    assert fractions == sorted(fractions) and len(set(fractions)) >= 5, running
+    assert fractions[-1] > 0.9
+    assert bake["draws_while_running"] >= 5
+    # the bake wrote finite, lit colours on every mesh (the attribute is read back)
+    assert bake["written"] and bake["finite"] and bake["min"] >= 0.0 and bake["max"] > 0.0
+    assert bake["values"] > 0
+
+
+def test_the_screenshots_show_the_progress(session):
+    # mid-bake the Properties area (its progress bar, the Esc hint) and the status bar
+    # (the phase and percentage) differ from the idle screenshot
+    diff = session["diff"]["running"]
+    assert diff["properties"] > 0.001 and diff["statusbar"] > 0.001, diff
+    # drawn screens (Blender's dark theme), not black ones
+    assert all(b > 0.05 for b in session["brightness"].values()), session["brightness"]
+
+
+def test_escape_cancels_a_bake_and_nothing_is_written(session):
+    assert 0.0 < session["esc_at"] < 1.0        # Esc came while the job was under way
+    cancel = session["cancel"]
+    assert cancel["cancelled"] and cancel["error"] == "bake cancelled"
+    assert cancel["unchanged"]                  # the first bake's colours, bit for bit
+    assert cancel["seconds_after_esc"] < 30.0
