@@ -582,8 +582,9 @@ class _Context:
         environment's, or the scene's when it is solved in one piece): the scene's own
         solve (``name`` 'scene') reports its phases as they are, as a HIERARCHICAL solve
         does; any other reports its phase and fraction in the message, at the 'solve'
-        phase's fraction :meth:`poll` reported last. (Without it a scene solved in one piece showed 'solve'
-        at its start for the whole bake, and heard a cancel only when it was done.)"""
+        phase's fraction :meth:`poll` reported last. (Without it a scene solved in one
+        piece showed 'solve' at its start for the whole bake, and heard a cancel only when
+        it was done.)"""
         if self.progress is None:
             return None
         if name == "scene":

@@ -1,7 +1,7 @@
 """The artist's side in a real Blender window, under Xvfb: the Radiosity panels drawn in
 Render Properties, the modal bake started as the panel's button starts it, its progress
-shown while the interface keeps drawing, and Esc cancelling a second bake with nothing
-written. ``window_session.py`` drives Blender from a timer and writes what it observed;
+shown while the interface keeps drawing, Esc cancelling a second bake with nothing
+written; and the cluster preview's viewport overlay, cleared without a trace. ``window_session.py`` drives Blender from a timer and writes what it observed;
 its screenshots (X screenshots of the display) are kept in the test's temporary folder.
 
 Needs the ``blender`` fixture's executable, a display (``$DISPLAY`` or ``xvfb-run``) and
@@ -25,8 +25,9 @@ import sys, bpy
 sys.path.insert(0, r"{repo}")
 from scenes.blender_build import build
 from scenes.cornell import cornell_box
+from scenes.office import chairs_scene
 bpy.ops.wm.read_homefile(use_empty=True)
-build(cornell_box(16))
+build({scene})
 bpy.context.scene.radiosity.quality = 'DRAFT'
 bpy.ops.wm.save_as_mainfile(filepath=r"{path}")
 """
@@ -37,8 +38,9 @@ PANELS = ("RADIOSITY_PT_bake", "RADIOSITY_PT_lights", "RADIOSITY_PT_objects",
 
 
 @pytest.fixture(scope="module")
-def session(blender, tmp_path_factory):
-    """What window_session.py observed (its JSON), the Cornell box baked at DRAFT."""
+def window(blender):
+    """Runs window_session.py in a real window: ``run(name, scene expression, tmp)`` ->
+    what it observed (its JSON, with Blender's stderr)."""
     if os.environ.get("DISPLAY"):
         wrap = ()
     elif shutil.which("xvfb-run"):
@@ -50,19 +52,34 @@ def session(blender, tmp_path_factory):
     probe = blender.run("--python-expr", HAS_IMPORT)
     if "IMPORT None" in probe.stdout or "IMPORT" not in probe.stdout:
         pytest.skip("no ImageMagick `import` where Blender runs (screenshots)")
-    tmp = tmp_path_factory.mktemp("window")
-    scene, result, shots = tmp / "cornell.blend", tmp / "result.json", tmp / "shots"
-    shots.mkdir()
-    proc = blender.run("--python-expr", SCENE_SCRIPT.format(repo=REPO, path=scene))
-    assert proc.returncode == 0 and scene.is_file(), proc.stdout + proc.stderr
-    proc = blender.run("--enable-event-simulate", str(scene), "--python",
-                       str(HERE / "window_session.py"), "--", str(result), str(shots),
-                       background=False, wrap=wrap)
-    assert result.is_file(), proc.stdout + proc.stderr
-    out = json.loads(result.read_text())
-    out["stderr"] = proc.stderr
-    print("window session screenshots:", *sorted(out["shots"].values()))
-    return out
+
+    def run(name: str, scene_expr: str, tmp: Path) -> dict:
+        scene, result, shots = tmp / "scene.blend", tmp / "result.json", tmp / "shots"
+        shots.mkdir()
+        proc = blender.run("--python-expr",
+                           SCENE_SCRIPT.format(repo=REPO, scene=scene_expr, path=scene))
+        assert proc.returncode == 0 and scene.is_file(), proc.stdout + proc.stderr
+        proc = blender.run("--enable-event-simulate", str(scene), "--python",
+                           str(HERE / "window_session.py"), "--", str(result), str(shots),
+                           name, background=False, wrap=wrap)
+        assert result.is_file(), proc.stdout + proc.stderr
+        out = json.loads(result.read_text())
+        out["stderr"] = proc.stderr
+        print(f"window session {name!r} screenshots:", *sorted(out["shots"].values()))
+        return out
+    return run
+
+
+@pytest.fixture(scope="module")
+def session(window, tmp_path_factory):
+    """The 'bake' session: the Cornell box baked at DRAFT, then a bake cancelled."""
+    return window("bake", "cornell_box(16)", tmp_path_factory.mktemp("window-bake"))
+
+
+@pytest.fixture(scope="module")
+def preview(window, tmp_path_factory):
+    """The 'preview' session: two chairs on a floor (two clusters), previewed, cleared."""
+    return window("preview", "chairs_scene(2, seed=2)", tmp_path_factory.mktemp("window-preview"))
 
 
 def test_the_session_ran_without_errors(session):
@@ -95,7 +112,7 @@ def test_the_screenshots_show_the_progress(session):
     # mid-bake the Properties area (its progress bar, the Esc hint) and the status bar
     # (the phase and percentage) differ from the idle screenshot
     diff = session["diff"]["running"]
-    assert diff["properties"] > 0.001 and diff["statusbar"] > 0.001, diff
+    assert diff["area"] > 0.001 and diff["statusbar"] > 0.001, diff
     # drawn screens (Blender's dark theme), not black ones
     assert all(b > 0.05 for b in session["brightness"].values()), session["brightness"]
 
@@ -106,3 +123,18 @@ def test_escape_cancels_a_bake_and_nothing_is_written(session):
     assert cancel["cancelled"] and cancel["error"] == "bake cancelled"
     assert cancel["unchanged"]                  # the first bake's colours, bit for bit
     assert cancel["seconds_after_esc"] < 30.0
+
+
+def test_the_cluster_preview_draws_in_the_viewport_and_clears_without_a_trace(preview):
+    assert preview["errors"] == []
+    # a draw handler that fails prints its traceback at every redraw
+    assert "Traceback" not in preview["stderr"], preview["stderr"]
+    assert preview["preview"] == ["FINISHED"] and preview["clusters"] >= 2
+    assert preview["clear"] == ["FINISHED"]
+    diff = preview["diff"]
+    # the overlay's boxes and labels, and the members in their clusters' colours, show in
+    # the viewport (measured: a mean difference of 0.013); Clear Preview gives the
+    # viewport back as it was, pixel for pixel
+    assert diff["preview"]["area"] > 0.002, diff
+    assert diff["cleared"]["area"] == 0.0, diff
+    assert all(b > 0.05 for b in preview["brightness"].values()), preview["brightness"]

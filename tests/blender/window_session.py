@@ -1,6 +1,8 @@
 """Run inside a real Blender with a window (``blender --enable-event-simulate scene.blend
---python window_session.py -- RESULT.json SHOTS_DIR``), by test_blender_window.py: what an
-artist does in the interface, driven by a timer, observed, written to RESULT.json.
+--python window_session.py -- RESULT.json SHOTS_DIR SESSION``), by test_blender_window.py:
+what an artist does in the interface, driven by a timer, observed, written to RESULT.json.
+
+SESSION 'bake':
 
 1. Render Properties, maximised (on a display tall enough for the engine's panels and
    all of the Radiosity ones), show the Radiosity panels (every panel's ``draw`` is
@@ -11,10 +13,14 @@ artist does in the interface, driven by a timer, observed, written to RESULT.jso
 3. Bake again and press Esc (a simulated key event, as a user's) once the job is under
    way: the job must end cancelled and the first bake's colours stay as they were.
 
+SESSION 'preview': the 3D viewport, maximised and framing the scene (``before.png``);
+Preview Clusters (its viewport overlay drawn by its ``gpu`` draw handlers, the members
+in their clusters' colours: ``preview.png``); Clear Preview (``cleared.png``).
+
 Screenshots are X screenshots of the whole display (ImageMagick's ``import -window root``):
 Blender's own ``screen.screenshot`` reads the GPU front buffer, which software OpenGL
-under Xvfb returns black. Each is compared with the idle one in Blender's image API,
-inside the Properties area and the status bar.
+under Xvfb returns black. They are compared in Blender's image API, inside an area (the
+Properties editor, the status bar, the 3D viewport).
 """
 import json
 import os
@@ -26,7 +32,7 @@ import traceback
 import bpy
 import numpy as np
 
-RESULT, SHOTS = sys.argv[sys.argv.index("--") + 1:][:2]
+RESULT, SHOTS, SESSION = sys.argv[sys.argv.index("--") + 1:][:3]
 MODULE = "bl_ext.user_default.radiosity_baker"
 TICK = 0.1
 TIMEOUT = 600.0
@@ -51,14 +57,17 @@ def counted(cls):
 
 for name in dir(panels):
     obj = getattr(panels, name)
-    if isinstance(obj, type) and issubclass(obj, bpy.types.Panel) and name.startswith("RADIOSITY_PT"):
+    if (isinstance(obj, type) and issubclass(obj, bpy.types.Panel)
+            and name.startswith("RADIOSITY_PT")):
         counted(obj)
+
+
+AREA = 'PROPERTIES' if SESSION == "bake" else 'VIEW_3D'   # the editor the session uses
 
 
 def window():
     win = bpy.context.window_manager.windows[0]
-    props = next(a for a in win.screen.areas if a.type == 'PROPERTIES')
-    return win, props
+    return win, next(a for a in win.screen.areas if a.type == AREA)
 
 
 def override():
@@ -91,14 +100,14 @@ def pixels(path):
 
 
 def compare(a, b):
-    """Mean absolute difference of two screenshots inside the Properties area and the
-    status bar (window coordinates; the window fills the display)."""
-    win, props = window()
+    """Mean absolute difference of two screenshots inside the session's maximised area
+    and the status bar (window coordinates; the window fills the display)."""
+    win, area = window()
     pa, pb = pixels(out["shots"][a]), pixels(out["shots"][b])
     # the status bar is a global area of the window (not in screen.areas): the rows
-    # below the maximised Properties area
-    boxes = dict(properties=(props.y, props.y + props.height, props.x, props.x + props.width),
-                 statusbar=(0, props.y, 0, win.width))
+    # below the maximised area
+    boxes = dict(area=(area.y, area.y + area.height, area.x, area.x + area.width),
+                 statusbar=(0, area.y, 0, win.width))
     return {key: float(np.abs(pa[y0:y1, x0:x1] - pb[y0:y1, x0:x1]).mean())
             for key, (y0, y1, x0, x1) in boxes.items()}
 
@@ -142,12 +151,48 @@ def tick():
         return None
 
 
+def preview_step():
+    s = state["step"]
+    if s == 0:     # the 3D viewport, maximised, solid shading, framing the scene
+        # without the viewport's temporal antialiasing, whose samples keep accumulating
+        # on a still view: two screenshots of one view differed along every silhouette
+        bpy.context.preferences.system.viewport_aa = 'OFF'
+        with override():
+            bpy.ops.screen.screen_full_area()
+        _, view = window()
+        view.spaces.active.shading.type = 'SOLID'
+        with override():
+            bpy.ops.view3d.view_all()
+        state["step"] = 1
+        return 1.0
+    if s == 1:
+        shot("before")
+        with override():
+            out["preview"] = sorted(bpy.ops.radiosity.preview_clusters())
+        out["clusters"] = len(bpy.context.scene.radiosity.preview_clusters)
+        state["step"] = 2
+        return 1.0
+    if s == 2:
+        shot("preview")
+        out["diff"]["preview"] = compare("preview", "before")
+        with override():
+            out["clear"] = sorted(bpy.ops.radiosity.clear_preview())
+        state["step"] = 3
+        return 1.0
+    shot("cleared")
+    out["diff"]["cleared"] = compare("cleared", "before")
+    finish()
+    return None
+
+
 def step():
     s = state["step"]
     now = time.monotonic()
     if now - state["t0"] > TIMEOUT:
         finish(f"timed out at step {s}")
         return None
+    if SESSION == "preview":
+        return preview_step()
     win, props = window()
     if s == 0:     # Render Properties, maximised; the Workbench engine has few panels of its own
         bpy.context.scene.render.engine = 'BLENDER_WORKBENCH'
