@@ -427,7 +427,9 @@ def _save(img, path: str, opts: Options) -> None:
         tmp.view_settings.gamma = 1.0
         img.save_render(path, scene=tmp)
     finally:
-        bpy.data.scenes.remove(tmp)
+        # not bpy.data.scenes.remove: in Blender 4.3's --command (a batch bake) that
+        # crashes Blender once a file is open (seen with an empty .blend too)
+        bpy.data.batch_remove([tmp])
 
 
 def _preview_group(img):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 SCENE_SCRIPT = """
 import bpy
@@ -142,7 +143,6 @@ def test_the_real_blender_bakes_what_the_bpy_module_bakes(blender, addon, clean_
     1), while each mesh's mean agrees within 1 % (measured: 0.4 %)."""
     import bpy
     import numpy as np
-    from pathlib import Path
 
     repo = Path(__file__).resolve().parents[2]
     scene, out = tmp_path / "cornell.blend", tmp_path / "baked.blend"
@@ -176,3 +176,52 @@ def test_the_real_blender_bakes_what_the_bpy_module_bakes(blender, addon, clean_
           f"seed 0: {seeds:.4f}); per-mesh means", {k: round(v, 4) for k, v in means.items()})
     assert across < 1.5 * seeds
     assert max(map(abs, means.values())) < 0.01
+
+
+LIGHTMAP_SCRIPT = """
+import bpy
+bpy.ops.wm.read_homefile(use_empty=True)
+bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2)
+bpy.context.object.name = "Floor"
+bpy.ops.mesh.primitive_cube_add(size=0.5, location=(0.2, 0.1, 0.25))
+ld = bpy.data.lights.new("Lamp", 'POINT')
+ld.energy = 100.0
+ob = bpy.data.objects.new("Lamp", ld)
+ob.location = (0, 0, 2)
+bpy.context.scene.collection.objects.link(ob)
+p = bpy.context.scene.radiosity
+p.target, p.lightmap_resolution, p.lightmap_folder = 'LIGHTMAP', 32, r"{folder}"
+bpy.ops.wm.save_as_mainfile(filepath=r"{path}")
+"""
+LIGHTMAP_CHECK = """
+import bpy, numpy as np
+for name in ("Floor", "Cube"):
+    me = bpy.data.objects[name].data
+    img = bpy.data.images["Lightmap " + me.name]   # an atlas per mesh, named for it
+    assert img.get("radiosity_baker_lightmap")
+    px = np.empty(img.size[0] * img.size[1] * 4, np.float32)
+    img.pixels.foreach_get(px)
+    px = px.reshape(-1, 4)
+    on = px[:, 3] > 0
+    print("LIGHTMAP", name, "RadiosityLightmap" in me.uv_layers, img.filepath_from_user(),
+          int(on.sum()), float(px[on, :3].max()), bool(np.isfinite(px).all()))
+"""
+
+
+def test_a_lightmap_bake_with_the_real_binary(blender, tmp_path):
+    """Lightmaps through the real Blender (its xatlas and embreex wheels for its own
+    Python, its image writer): each mesh gets its UV map and an EXR image on disk, lit
+    and finite, that the saved file refers to."""
+    scene, out, maps = tmp_path / "scene.blend", tmp_path / "out.blend", tmp_path / "maps"
+    proc = blender.run("--python-expr", LIGHTMAP_SCRIPT.format(folder=maps, path=scene))
+    assert proc.returncode == 0 and scene.is_file(), proc.stderr
+    proc = blender.run(str(scene), "--command", "radiosity_bake", "--", "--output", str(out),
+                       "--quality", "DRAFT")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = blender.run(str(out), "--python-expr", LIGHTMAP_CHECK)
+    lines = [ln.split() for ln in proc.stdout.splitlines() if ln.startswith("LIGHTMAP")]
+    assert len(lines) == 2, proc.stdout + proc.stderr
+    for _, name, has_uv, path, texels, brightest, finite in lines:
+        assert has_uv == "True" and finite == "True", (name, proc.stdout)
+        assert path.endswith(".exr") and Path(path).parent == maps and Path(path).is_file(), path
+        assert int(texels) > 100 and float(brightest) > 0.0, (name, texels, brightest)
