@@ -1,14 +1,18 @@
 """The real ``blender`` executable (4.2 or newer; the ``blender`` fixture): the built zip
 installed with Blender's own command line into a private profile, then headless batch
-bakes through ``--command radiosity_bake``, as a technical director runs them. Skipped,
-with the reason, where there is no such executable: the bpy-module tests (test_cli.py) run
-the same handler, but only a real Blender passes it its arguments (the usage's ``--``
-included)."""
+bakes through ``--command radiosity_bake``, as a technical director runs them (vertex
+colours, several files, lightmaps), and the same files read and baked there as in the bpy
+module. Skipped, with the reason, where there is no such executable: the bpy-module tests
+(test_cli.py) run the same handler, but only a real Blender passes it its arguments (the
+usage's ``--`` included) and runs it in its own Python."""
 from __future__ import annotations
 
 import json
 import re
 from pathlib import Path
+
+import bpy
+import numpy as np
 
 SCENE_SCRIPT = """
 import bpy
@@ -84,15 +88,17 @@ def test_batch_bake_of_several_files_reports_each(blender, tmp_path):
 
 
 
-CORNELL_SCRIPT = """
+BUILD_SCRIPT = """
 import sys, bpy
 sys.path.insert(0, r"{repo}")
 from scenes.blender_build import build
 from scenes.cornell import cornell_box
+from scenes.lights import all_lights_scene
 bpy.ops.wm.read_homefile(use_empty=True)
-build(cornell_box(8))
+build({scene})
 bpy.ops.wm.save_as_mainfile(filepath=r"{path}")
 """
+REPO = Path(__file__).resolve().parents[2]
 # what the extension reads from the open file (its SolverScene's arrays) into ``path``,
 # run in either Blender
 SCENE_ARRAYS = """
@@ -109,9 +115,6 @@ np.savez(path, **arrays)
 
 
 def _corner_colours():
-    import bpy
-    import numpy as np
-
     out = {}
     for ob in sorted(bpy.data.objects, key=lambda o: o.name):
         if ob.type == 'MESH':
@@ -123,11 +126,40 @@ def _corner_colours():
 
 
 def _rms(a: dict, b: dict) -> float:
-    import numpy as np
-
     x, y = np.concatenate(list(a.values())), np.concatenate(list(b.values()))
     lit = y > 0.01 * y.max()
     return float(np.sqrt(np.mean(((x - y)[lit] / y[lit]) ** 2)))
+
+
+def _build(blender, scene_expr: str, path: Path) -> None:
+    """``scene_expr`` (a scene description) built in the real Blender, saved at ``path``."""
+    proc = blender.run("--python-expr",
+                       BUILD_SCRIPT.format(repo=REPO, scene=scene_expr, path=path))
+    assert proc.returncode == 0 and path.is_file(), proc.stdout + proc.stderr
+
+
+def _assert_read_alike(blender, path: Path, tmp_path: Path) -> None:
+    """The extension reads the same SolverScene from the file at ``path`` in the real
+    Blender as in the bpy module (which it leaves open), array for array."""
+    proc = blender.run(str(path), "--python-expr",
+                       f"path = r'{tmp_path / 'theirs.npz'}'\n" + SCENE_ARRAYS)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    exec(SCENE_ARRAYS, {"path": str(tmp_path / "ours.npz")})
+    a, b = np.load(tmp_path / "theirs.npz"), np.load(tmp_path / "ours.npz")
+    assert sorted(a.files) == sorted(b.files)
+    for k in a.files:
+        assert a[k].shape == b[k].shape and np.array_equal(a[k], b[k]), k
+
+
+def test_the_real_blender_reads_every_light_type_as_the_bpy_module(blender, addon,
+                                                                   clean_scene, tmp_path):
+    """Point (with a radius too), spot with blend, sun, the four area shapes and an
+    emissive mesh, made in the real Blender (4.3 has no light exposure or normalize) and
+    read there and in the bpy module (5.0): the same lights, array for array."""
+    scene = tmp_path / "lights.blend"
+    _build(blender, "all_lights_scene()", scene)
+    _assert_read_alike(blender, scene, tmp_path)
 
 
 def test_the_real_blender_bakes_what_the_bpy_module_bakes(blender, addon, clean_scene,
@@ -141,28 +173,15 @@ def test_the_real_blender_bakes_what_the_bpy_module_bakes(blender, addon, clean_
     189,562 links in both, 1,817,339 against 1,817,409 rays), and from there the random
     draws are another seed's (measured: 1.75 % per corner, and 1.75 % between seeds 0 and
     1), while each mesh's mean agrees within 1 % (measured: 0.4 %)."""
-    import bpy
-    import numpy as np
 
-    repo = Path(__file__).resolve().parents[2]
     scene, out = tmp_path / "cornell.blend", tmp_path / "baked.blend"
-    proc = blender.run("--python-expr", CORNELL_SCRIPT.format(repo=repo, path=scene))
-    assert proc.returncode == 0 and scene.is_file(), proc.stdout + proc.stderr
-    proc = blender.run(str(scene), "--python-expr",
-                       f"path = r'{tmp_path / 'theirs.npz'}'\n" + SCENE_ARRAYS)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    _build(blender, "cornell_box(8)", scene)
     proc = blender.run(str(scene), "--command", "radiosity_bake", "--", "--output", str(out),
                        "--quality", "DRAFT")
     assert proc.returncode == 0, proc.stdout + proc.stderr
-
     bpy.ops.wm.open_mainfile(filepath=str(out))
     theirs = _corner_colours()
-    bpy.ops.wm.open_mainfile(filepath=str(scene))
-    exec(SCENE_ARRAYS, {"path": str(tmp_path / "ours.npz")})
-    a, b = np.load(tmp_path / "theirs.npz"), np.load(tmp_path / "ours.npz")
-    assert sorted(a.files) == sorted(b.files)
-    for k in a.files:
-        assert a[k].shape == b[k].shape and np.array_equal(a[k], b[k]), k
+    _assert_read_alike(blender, scene, tmp_path)     # and leaves the file open
     bpy.context.scene.radiosity.quality = 'DRAFT'
     baked = {}
     for seed in (0, 1):
