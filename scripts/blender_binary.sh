@@ -8,7 +8,7 @@
 #   1. $BLENDER, or `blender` on PATH, at 4.2 or newer: nothing to install;
 #   2. apt offering blender 4.2 or newer (Debian 13, Ubuntu 24.10+): `apt-get install` it;
 #   3. otherwise (Debian 12 offers 3.4): Debian 13's Blender in a chroot under
-#      $CACHE/debian-13 (debootstrap, ~70 s and 1.5 GB once), run by the wrapper
+#      $CACHE/debian-13 (debootstrap, about 80 s and 1.4 GB once), run by the wrapper
 #      $CACHE/bin/blender, which shows the host's data directories (/tmp, /root, /home,
 #      /work, ...) inside it at the same paths. Needs root (debootstrap, unshare -m, chroot).
 # Xvfb, xauth and ImageMagick's `import` (the windowed test's display and screenshots) are
@@ -59,7 +59,8 @@ done
 
 # 2. the host's apt
 if command -v apt-cache >/dev/null 2>&1; then
-  cand="$(apt-cache policy blender 2>/dev/null | sed -n 's/^ *Candidate: *\([0-9]*\)\.\([0-9]*\).*/\1 \2/p')"
+  cand="$(apt-cache policy blender 2>/dev/null |
+    sed -n 's/^ *Candidate: *\([0-9]*\)\.\([0-9]*\).*/\1 \2/p')"
   if [ -n "$cand" ]; then
     set -- $cand
     if [ "$1" -gt 4 ] || { [ "$1" -eq 4 ] && [ "$2" -ge 2 ]; }; then
@@ -88,26 +89,30 @@ if [ ! -x "$ROOT/usr/bin/blender" ]; then
   mv "$ROOT.part" "$ROOT"
 fi
 mkdir -p "$(dirname "$WRAPPER")"
-cat > "$WRAPPER.part" <<EOF
+# the wrapper, with this chroot's path in it (a quoted here-document: nothing expands now)
+sed "s|@ROOT@|$ROOT|" > "$WRAPPER.part" <<'EOF'
 #!/usr/bin/env bash
-# Blender from the Debian 13 chroot $ROOT (made by scripts/blender_binary.sh), in a private
-# mount namespace where the host's data directories appear at their own paths, so that
-# paths on the command line and in the environment mean the same inside.
+# Blender from the Debian 13 chroot @ROOT@ (made by scripts/blender_binary.sh), in a
+# private mount namespace where the host's data directories appear at their own paths, so
+# that paths on the command line and in the environment mean the same inside; it starts
+# in the working directory where that is one of them.
 exec unshare -m --propagation private bash -c '
   set -e
-  root=\$1; shift
+  root=$1; shift
   for d in /*/; do
-    d=\${d%/}
-    case "\$d" in
-      /bin|/boot|/dev|/etc|/lib|/lib32|/lib64|/libx32|/lost+found|/proc|/run|/sbin|/sys|/usr|/var) continue ;;
+    d=${d%/}
+    case "$d" in
+      /bin|/boot|/dev|/etc|/lib|/lib32|/lib64|/libx32|/lost+found|/proc|/run|/sbin|/sys|/usr|/var)
+        continue ;;
     esac
-    [ -d "\$d" ] && [ ! -L "\$d" ] || continue
-    mkdir -p "\$root\$d" && mount --rbind "\$d" "\$root\$d"
+    [ -d "$d" ] && [ ! -L "$d" ] || continue
+    mkdir -p "$root$d" && mount --rbind "$d" "$root$d"
   done
-  mount -t proc proc "\$root/proc"
-  mount --rbind /dev "\$root/dev"
-  exec chroot "\$root" /usr/bin/env -C "\$PWD" /usr/bin/blender "\$@"
-' radiosity-blender "$ROOT" "\$@"
+  mount -t proc proc "$root/proc"
+  mount --rbind /dev "$root/dev"
+  exec chroot "$root" /bin/sh -c "cd \"\$1\" 2>/dev/null || cd /; shift; exec /usr/bin/blender \"\$@\"" \
+    sh "$PWD" "$@"
+' radiosity-blender "@ROOT@" "$@"
 EOF
 chmod +x "$WRAPPER.part"
 mv "$WRAPPER.part" "$WRAPPER"

@@ -109,6 +109,7 @@ def blender(tmp_path_factory) -> Blender:
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return b
 
+
 def snapshot() -> dict:
     """Everything a bake could leave behind: every data-block by name, every mesh's
     attributes, UV maps and ID properties, every image's pixels' size, the scene's settings."""
