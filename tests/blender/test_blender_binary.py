@@ -58,6 +58,15 @@ def test_batch_bake_with_the_real_binary(blender, tmp_path):
     assert ok == "True" and int(n) == 144 and float(lo) >= 0 and float(hi) > 0
 
 
+def test_batch_bake_help_lists_the_options(blender):
+    """The README's `blender --background --command radiosity_bake -- --help`."""
+    proc = blender.run("--command", "radiosity_bake", "--", "--help")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for option in ("--output", "--output-dir", "--in-place", "--report", "--quality",
+                   "--method"):
+        assert option in proc.stdout, proc.stdout
+
+
 def test_batch_bake_fails_clearly_on_a_missing_file(blender, tmp_path):
     missing = tmp_path / "missing.blend"
     proc = blender.run("--command", "radiosity_bake", "--", str(missing), "--output",
