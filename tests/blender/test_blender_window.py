@@ -97,11 +97,14 @@ def test_the_modal_bake_shows_progress_and_the_interface_keeps_drawing(session):
     assert session["invoke"] == ["RUNNING_MODAL"] and session["job_started"]
     bake = session["bake"]
     assert not bake["cancelled"] and bake["error"] is None
-    running = [(t, f) for t, f, _, r in session["progress"] if r]
-    # progress rises step by step while the job runs, and the panels redraw meanwhile
-    fractions = [f for _, f in running]
+    running = [(f, phase) for _, f, phase, r in session["progress"] if r]
+    # progress rises step by step through the solve's phases while the job runs (seen at
+    # the session's ticks, 0.1 s apart, or slower on a busy machine: the two longest
+    # phases at least), and the panels redraw meanwhile; the job ends at 100 %
+    fractions = [f for f, _ in running]
     assert fractions == sorted(fractions) and len(set(fractions)) >= 5, running
-    assert fractions[-1] > 0.9
+    assert {"link", "evaluate"} <= {phase for _, phase in running}, running
+    assert session["progress"][-1][1:] == [1.0, "done", False]
     assert bake["draws_while_running"] >= 5
     # the bake wrote finite, lit colours on every mesh (the attribute is read back)
     assert bake["written"] and bake["finite"] and bake["min"] >= 0.0 and bake["max"] > 0.0
