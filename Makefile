@@ -20,7 +20,9 @@ VPY   := $(VENV)/bin/python
 # the executable `make blender` made where the machine had none of its own (a chroot's):
 # `make test` hands it to the tests as $BLENDER unless that is set (they take $BLENDER,
 # else `blender` on PATH)
-BLENDER_WRAPPER := $(or $(RADIOSITY_CACHE),$(HOME)/.cache/radiosity-baker)/bin/blender
+# (in the script's cache folder: $RADIOSITY_CACHE, else $XDG_CACHE_HOME or ~/.cache)
+RB_CACHE := $(or $(RADIOSITY_CACHE),$(or $(XDG_CACHE_HOME),$(HOME)/.cache)/radiosity-baker)
+BLENDER_WRAPPER := $(RB_CACHE)/bin/blender
 STAMP := $(VENV)/.radiosity-installed
 
 .PHONY: venv build test demo bench blender clean

@@ -34,11 +34,12 @@ die() { log "$*"; exit 1; }
 version_of() {
   "$1" --version 2>/dev/null | sed -n 's/^Blender \([0-9]*\)\.\([0-9]*\).*/\1 \2/p' | head -n 1
 }
-recent() {  # Blender 4.2 or newer
-  local v; v="$(version_of "$1")"
-  [ -n "$v" ] || return 1
-  set -- $v
+at_least_4_2() {  # major minor
   [ "$1" -gt 4 ] || { [ "$1" -eq 4 ] && [ "$2" -ge 2 ]; }
+}
+recent() {  # an executable of Blender 4.2 or newer
+  local v; v="$(version_of "$1")"
+  [ -n "$v" ] && at_least_4_2 $v
 }
 apt_install() {  # host packages, only where apt and root are there
   [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1 || return 1
@@ -61,14 +62,11 @@ done
 if command -v apt-cache >/dev/null 2>&1; then
   cand="$(apt-cache policy blender 2>/dev/null |
     sed -n 's/^ *Candidate: *\([0-9]*\)\.\([0-9]*\).*/\1 \2/p')"
-  if [ -n "$cand" ]; then
-    set -- $cand
-    if [ "$1" -gt 4 ] || { [ "$1" -eq 4 ] && [ "$2" -ge 2 ]; }; then
-      log "installing blender $1.$2 with apt"
-      apt_install blender $EXTRA || die "apt-get install blender failed"
-      b="$(command -v blender)"; recent "$b" || die "$b does not run"
-      echo "$b"; exit 0
-    fi
+  if [ -n "$cand" ] && at_least_4_2 $cand; then
+    log "installing blender ${cand/ /.} with apt"
+    apt_install blender $EXTRA || die "apt-get install blender failed"
+    b="$(command -v blender)"; recent "$b" || die "$b does not run"
+    echo "$b"; exit 0
   fi
 fi
 

@@ -152,6 +152,7 @@ from .surfaces import (COPLANAR_COS, _locate_corners, _row_ids, connected_compon
                        find_regions, is_degenerate)
 from .visibility import Occluders
 
+TOP = "scene"            # the name of the scene's own level in the report's hierarchy
 FIXED_EMITTERS = 1024    # at most this many fixed emitters stand for a solved environment
 FIXED_EMITTER_ANGLE = 1.0   # ... each at most this size for its distance from the cluster
 SURFACE_EMITTERS = 64    # at most this many stand for a cluster's light where they are ...
@@ -580,14 +581,14 @@ class _Context:
     def relay(self, name: str):
         """The progress callback of a sub-solve that runs on the main thread (the
         environment's, or the scene's when it is solved in one piece): the scene's own
-        solve (``name`` 'scene') reports its phases as they are, as a HIERARCHICAL solve
+        solve (``name`` :data:`TOP`) reports its phases as they are, as a HIERARCHICAL solve
         does; any other reports its phase and fraction in the message, at the 'solve'
         phase's fraction :meth:`poll` reported last. (Without it a scene solved in one
         piece showed 'solve' at its start for the whole bake, and heard a cancel only when
         it was done.)"""
         if self.progress is None:
             return None
-        if name == "scene":
+        if name == TOP:
             return self.progress
 
         def relayed(phase, fraction, message=""):
@@ -1811,7 +1812,7 @@ def solve_localised(scene: SolverScene, settings: SolverSettings | None = None,
     env = environment_mask(scene.triangles, scene.object_id, scene.role)
     # the environment found by the rule is environment in every part from here on
     work = replace(scene, role=np.where(env, ENVIRONMENT, scene.role).astype(np.int8))
-    res = _solve_level(work, env, settings.recursion_depth, ctx, "scene")
+    res = _solve_level(work, env, settings.recursion_depth, ctx, TOP)
     phases: dict = {}
     counts = dict(roots=0, elements=0, links=0, rays=0)
     capped = []

@@ -20,6 +20,7 @@ import re
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import bpy
 import pytest
@@ -76,6 +77,22 @@ def _blender_version(binary: str) -> tuple | None:
     return (int(m.group(1)), int(m.group(2))) if m else None
 
 
+REPO = Path(__file__).resolve().parents[2]
+_BUILD = """
+import sys, bpy
+sys.path.insert(0, r"{repo}")
+from scenes.blender_build import build
+from scenes.cornell import cornell_box
+from scenes.lights import all_lights_scene
+from scenes.office import chairs_scene
+bpy.ops.wm.read_homefile(use_empty=True)
+build({scene})
+if {quality!r}:
+    bpy.context.scene.radiosity.quality = {quality!r}
+bpy.ops.wm.save_as_mainfile(filepath=r"{path}")
+"""
+
+
 class Blender:
     """A real Blender executable with a private profile (``env``)."""
 
@@ -88,6 +105,14 @@ class Blender:
         return subprocess.run([*wrap, self.executable,
                                *(["--background"] if background else []), *args],
                               env=self.env, capture_output=True, text=True, timeout=timeout)
+
+    def build(self, scene_expr: str, path: Path, quality: str = "") -> None:
+        """Build ``scene_expr`` (a scene description from ``scenes``, e.g.
+        ``"cornell_box(8)"``) in this Blender and save it at ``path``; ``quality``: the
+        scene's ``radiosity.quality`` to save with it."""
+        proc = self.run("--python-expr", _BUILD.format(repo=REPO, scene=scene_expr,
+                                                       quality=quality, path=path))
+        assert proc.returncode == 0 and path.is_file(), proc.stdout + proc.stderr
 
 
 @pytest.fixture(scope="session")

@@ -97,17 +97,6 @@ def test_batch_bake_of_several_files_reports_each(blender, tmp_path):
 
 
 
-BUILD_SCRIPT = """
-import sys, bpy
-sys.path.insert(0, r"{repo}")
-from scenes.blender_build import build
-from scenes.cornell import cornell_box
-from scenes.lights import all_lights_scene
-bpy.ops.wm.read_homefile(use_empty=True)
-build({scene})
-bpy.ops.wm.save_as_mainfile(filepath=r"{path}")
-"""
-REPO = Path(__file__).resolve().parents[2]
 # what the extension reads from the open file (its SolverScene's arrays) into ``path``,
 # run in either Blender
 SCENE_ARRAYS = """
@@ -140,13 +129,6 @@ def _rms(a: dict, b: dict) -> float:
     return float(np.sqrt(np.mean(((x - y)[lit] / y[lit]) ** 2)))
 
 
-def _build(blender, scene_expr: str, path: Path) -> None:
-    """``scene_expr`` (a scene description) built in the real Blender, saved at ``path``."""
-    proc = blender.run("--python-expr",
-                       BUILD_SCRIPT.format(repo=REPO, scene=scene_expr, path=path))
-    assert proc.returncode == 0 and path.is_file(), proc.stdout + proc.stderr
-
-
 def _assert_read_alike(blender, path: Path, tmp_path: Path) -> None:
     """The extension reads the same SolverScene from the file at ``path`` in the real
     Blender as in the bpy module (which it leaves open), array for array."""
@@ -167,7 +149,7 @@ def test_the_real_blender_reads_every_light_type_as_the_bpy_module(blender, addo
     emissive mesh, made in the real Blender (4.3 has no light exposure or normalize) and
     read there and in the bpy module (5.0): the same lights, array for array."""
     scene = tmp_path / "lights.blend"
-    _build(blender, "all_lights_scene()", scene)
+    blender.build("all_lights_scene()", scene)
     _assert_read_alike(blender, scene, tmp_path)
 
 
@@ -184,7 +166,7 @@ def test_the_real_blender_bakes_what_the_bpy_module_bakes(blender, addon, clean_
     1), while each mesh's mean agrees within 1 % (measured: 0.4 %)."""
 
     scene, out = tmp_path / "cornell.blend", tmp_path / "baked.blend"
-    _build(blender, "cornell_box(8)", scene)
+    blender.build("cornell_box(8)", scene)
     proc = blender.run(str(scene), "--command", "radiosity_bake", "--", "--output", str(out),
                        "--quality", "DRAFT")
     assert proc.returncode == 0, proc.stdout + proc.stderr

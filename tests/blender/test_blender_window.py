@@ -1,8 +1,9 @@
 """The artist's side in a real Blender window, under Xvfb: the Radiosity panels drawn in
 Render Properties, the modal bake started as the panel's button starts it, its progress
 shown while the interface keeps drawing, Esc cancelling a second bake with nothing
-written; and the cluster preview's viewport overlay, cleared without a trace. ``window_session.py`` drives Blender from a timer and writes what it observed;
-its screenshots (X screenshots of the display) are kept in the test's temporary folder.
+written; and the cluster preview's viewport overlay, cleared without a trace.
+``window_session.py`` drives Blender from a timer and writes what it observed; its
+screenshots (X screenshots of the display) are kept in the test's temporary folder.
 
 Needs the ``blender`` fixture's executable, a display (``$DISPLAY`` or ``xvfb-run``) and
 ImageMagick's ``import`` where Blender runs (``make blender`` provides all three);
@@ -19,18 +20,6 @@ from pathlib import Path
 import pytest
 
 HERE = Path(__file__).resolve().parent
-REPO = HERE.parent.parent
-SCENE_SCRIPT = """
-import sys, bpy
-sys.path.insert(0, r"{repo}")
-from scenes.blender_build import build
-from scenes.cornell import cornell_box
-from scenes.office import chairs_scene
-bpy.ops.wm.read_homefile(use_empty=True)
-build({scene})
-bpy.context.scene.radiosity.quality = 'DRAFT'
-bpy.ops.wm.save_as_mainfile(filepath=r"{path}")
-"""
 HAS_IMPORT = "import shutil; print('IMPORT', shutil.which('import'))"
 PANELS = ("RADIOSITY_PT_bake", "RADIOSITY_PT_lights", "RADIOSITY_PT_objects",
           "RADIOSITY_PT_quality", "RADIOSITY_PT_localisation", "RADIOSITY_PT_output",
@@ -56,9 +45,7 @@ def window(blender):
     def run(name: str, scene_expr: str, tmp: Path) -> dict:
         scene, result, shots = tmp / "scene.blend", tmp / "result.json", tmp / "shots"
         shots.mkdir()
-        proc = blender.run("--python-expr",
-                           SCENE_SCRIPT.format(repo=REPO, scene=scene_expr, path=scene))
-        assert proc.returncode == 0 and scene.is_file(), proc.stdout + proc.stderr
+        blender.build(scene_expr, scene, quality="DRAFT")
         proc = blender.run("--enable-event-simulate", str(scene), "--python",
                            str(HERE / "window_session.py"), "--", str(result), str(shots),
                            name, background=False, wrap=wrap)

@@ -151,6 +151,12 @@ def tick():
         return None
 
 
+def goto(step: int, wait: float) -> float:
+    """Go on with ``step`` in ``wait`` seconds (the timer's return value)."""
+    state["step"] = step
+    return wait
+
+
 def preview_step():
     s = state["step"]
     if s == 0:     # the 3D viewport, maximised, solid shading, framing the scene
@@ -163,22 +169,19 @@ def preview_step():
         view.spaces.active.shading.type = 'SOLID'
         with override():
             bpy.ops.view3d.view_all()
-        state["step"] = 1
-        return 1.0
+        return goto(1, 1.0)
     if s == 1:
         shot("before")
         with override():
             out["preview"] = sorted(bpy.ops.radiosity.preview_clusters())
         out["clusters"] = len(bpy.context.scene.radiosity.preview_clusters)
-        state["step"] = 2
-        return 1.0
+        return goto(2, 1.0)
     if s == 2:
         shot("preview")
         out["diff"]["preview"] = compare("preview", "before")
         with override():
             out["clear"] = sorted(bpy.ops.radiosity.clear_preview())
-        state["step"] = 3
-        return 1.0
+        return goto(3, 1.0)
     shot("cleared")
     out["diff"]["cleared"] = compare("cleared", "before")
     finish()
@@ -199,15 +202,13 @@ def step():
         props.spaces.active.context = 'RENDER'
         with override():
             bpy.ops.screen.screen_full_area()
-        state["step"] = 1
-        return 1.0
+        return goto(1, 1.0)
     if s == 1:
         shot("idle")
         out["draws_idle"] = dict(out["draws"])
         out["invoke"] = sorted(start_bake())
         out["job_started"] = state["job"] is not None
-        state["step"] = 2
-        return TICK
+        return goto(2, TICK)
     if s == 2:     # the first bake, running
         job = state["job"]
         running = ops_bake.running_job() is job and job is not None
@@ -229,8 +230,7 @@ def step():
         shot("done")
         out["diff"]["done"] = compare("done", "idle")
         start_bake()
-        state["step"] = 3
-        return TICK
+        return goto(3, TICK)
     if s == 3:     # the second bake: Esc once it is under way
         job = state["job"]
         if ops_bake.running_job() is job and job is not None and job.overall < 0.05:
@@ -240,8 +240,7 @@ def step():
             win.event_simulate(type='ESC', value='PRESS')
             win.event_simulate(type='ESC', value='RELEASE')
             state["esc"] = now
-        state["step"] = 4
-        return TICK
+        return goto(4, TICK)
     if s == 4:
         job = state["job"]
         if ops_bake.running_job() is job and job is not None:
